@@ -1,0 +1,11 @@
+# One motor state of the Unitree G1 (unitree_hg::msg::dds_::MotorState_).
+uint8 mode
+float32 q            # position [rad]
+float32 dq           # velocity [rad/s]
+float32 ddq          # acceleration [rad/s^2]
+float32 tau_est      # estimated torque [N m]
+int16[2] temperature
+float32 vol
+uint32[2] sensor
+uint32 motorstate
+uint32[4] reserve
