@@ -1,0 +1,395 @@
+//! The one place that talks to ros2-client / RustDDS: context creation (domain, network
+//! selection), topic naming, QoS presets, and typed publishers and subscriptions that count what
+//! they could not send or decode.
+
+use std::{net::IpAddr, time::Duration};
+
+use ros2_client::{
+    Context, MessageTypeName, Name, Node,
+    qos::{Durability, History, QosProfile, Reliability, WhenFull},
+};
+use rpl_msgs::{RosMessage, builtin_interfaces::Time};
+use rustdds::DomainParticipantBuilder;
+use serde::Deserialize;
+
+use crate::{
+    RuntimeError,
+    config::{KeyError, Validate},
+};
+
+/// Which network interfaces DDS uses for discovery and data. In config and on the command line
+/// it is one string: `loopback`, `all`, an interface name (`eth0`), or comma-separated addresses.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum Network {
+    /// 127.0.0.1 only, unicast discovery to same-host peers: tests and sim on one host.
+    Loopback,
+    /// Every interface (RustDDS's default).
+    #[default]
+    All,
+    /// The IPv4 addresses of one interface by name, e.g. the G1's `eth0` on 192.168.123.x.
+    Interface(String),
+    /// Explicit local addresses.
+    Addresses(Vec<IpAddr>),
+}
+
+impl<'de> Deserialize<'de> for Network {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Network, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+impl std::str::FromStr for Network {
+    type Err = String;
+    /// `loopback`, `all`, an interface name, or a comma-separated list of addresses.
+    fn from_str(s: &str) -> Result<Network, String> {
+        match s {
+            "" => Err("empty network".into()),
+            "loopback" | "lo" => Ok(Network::Loopback),
+            "all" => Ok(Network::All),
+            _ => {
+                let addrs: Result<Vec<IpAddr>, _> = s.split(',').map(str::parse).collect();
+                match addrs {
+                    Ok(a) => Ok(Network::Addresses(a)),
+                    Err(_) => Ok(Network::Interface(s.to_string())),
+                }
+            }
+        }
+    }
+}
+
+/// The `dds:` section every node config has.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DdsConfig {
+    /// DDS domain; if absent, `ROS_DOMAIN_ID`, else 0. The command line wins over both.
+    #[serde(default)]
+    pub domain_id: Option<u16>,
+    /// Network selection.
+    #[serde(default)]
+    pub network: Network,
+}
+
+/// Largest domain id whose RTPS ports fit in 16 bits.
+pub const MAX_DOMAIN_ID: u16 = 232;
+
+impl Validate for DdsConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        match self.domain_id {
+            Some(d) if d > MAX_DOMAIN_ID => {
+                Err(KeyError::new("domain_id", format!("must be 0..={MAX_DOMAIN_ID}, got {d}")))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Picks the domain: command line, else config, else `ROS_DOMAIN_ID` (passed in), else 0.
+pub fn resolve_domain_id(
+    cli: Option<u16>,
+    config: Option<u16>,
+    env: Option<&str>,
+) -> Result<u16, RuntimeError> {
+    let d = match (cli, config, env) {
+        (Some(d), _, _) | (None, Some(d), _) => d,
+        (None, None, Some(e)) if !e.trim().is_empty() => e
+            .trim()
+            .parse::<u16>()
+            .map_err(|_| RuntimeError::Domain(format!("ROS_DOMAIN_ID={e:?} is not a number")))?,
+        _ => 0,
+    };
+    if d > MAX_DOMAIN_ID {
+        return Err(RuntimeError::Domain(format!("domain {d} is above {MAX_DOMAIN_ID}")));
+    }
+    Ok(d)
+}
+
+/// The local addresses DDS should restrict itself to (`None` = all).
+pub fn network_addresses(network: &Network) -> Result<Option<Vec<IpAddr>>, RuntimeError> {
+    match network {
+        Network::All => Ok(None),
+        Network::Loopback => Ok(Some(vec![IpAddr::from([127, 0, 0, 1])])),
+        Network::Addresses(a) if a.is_empty() => {
+            Err(RuntimeError::Network("empty address list".into()))
+        }
+        Network::Addresses(a) => Ok(Some(a.clone())),
+        Network::Interface(name) => {
+            let iface = netdev::get_interfaces()
+                .into_iter()
+                .find(|i| &i.name == name)
+                .ok_or_else(|| RuntimeError::Network(format!("no interface named `{name}`")))?;
+            let v4: Vec<IpAddr> = iface.ipv4.iter().map(|n| IpAddr::V4(n.addr())).collect();
+            if v4.is_empty() {
+                return Err(RuntimeError::Network(format!("interface `{name}` has no IPv4 address")));
+            }
+            Ok(Some(v4))
+        }
+    }
+}
+
+/// Creates the ROS 2 context (one DDS participant) for `domain` on `network`.
+pub fn create_context(domain: u16, network: &Network) -> Result<Context, RuntimeError> {
+    let mut b = DomainParticipantBuilder::new(domain).same_host_loopback(true);
+    if let Some(addrs) = network_addresses(network)? {
+        b = b.with_only_networks(addrs);
+    }
+    let participant = b.build().map_err(|e| RuntimeError::Dds(format!("participant: {e}")))?;
+    Context::from_domain_participant(participant)
+        .map_err(|e| RuntimeError::Dds(format!("context: {e}")))
+}
+
+/// Parses a topic name. `rt/lowcmd` (the DDS spelling Unitree uses) and `/lowcmd` name the same
+/// topic: ROS 2 puts `rt` in front of every topic on the wire.
+pub fn topic_name(topic: &str) -> Result<Name, RuntimeError> {
+    let ros = match topic.strip_prefix("rt/") {
+        Some(rest) => format!("/{rest}"),
+        None => topic.to_string(),
+    };
+    Name::parse(&ros).map_err(|e| RuntimeError::Topic { topic: topic.into(), message: format!("{e:?}") })
+}
+
+/// QoS presets. Each gives the writer and the reader side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Qos {
+    /// Sensor streams (depth, camera info): best effort, keep last 5.
+    Sensor,
+    /// Control path (`rt/lowcmd`, `rt/lowstate`, `/rpl/state`, `/rpl/action/*`): the writer is
+    /// reliable with history 1 and never blocks (a full window fails the write, which is
+    /// counted), so it matches reliable and best-effort readers; the reader is best effort,
+    /// keep last 8.
+    Control,
+    /// Commands and requests: reliable, keep last 10, a write waits at most 20 ms.
+    Command,
+    /// Latched state (e.g. bridge status): reliable, transient local, keep last 1, so late
+    /// joiners get the latest value.
+    Latched,
+}
+
+impl Qos {
+    /// The writer's profile.
+    pub fn writer(self) -> QosProfile {
+        let base = QosProfile::subscription_default();
+        match self {
+            Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
+            Qos::Control => base
+                .reliability(Reliability::Reliable { when_full: WhenFull::Fail })
+                .history(History::KeepLast { depth: 1 }),
+            Qos::Command => base
+                .reliability(Reliability::Reliable {
+                    when_full: WhenFull::Wait(Duration::from_millis(20)),
+                })
+                .history(History::KeepLast { depth: 10 }),
+            Qos::Latched => base
+                .reliability(Reliability::Reliable {
+                    when_full: WhenFull::Wait(Duration::from_millis(20)),
+                })
+                .durability(Durability::TransientLocal)
+                .history(History::KeepLast { depth: 1 }),
+        }
+    }
+
+    /// The reader's profile.
+    pub fn reader(self) -> QosProfile {
+        let base = QosProfile::subscription_default();
+        match self {
+            Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
+            Qos::Control => base.history(History::KeepLast { depth: 8 }),
+            Qos::Command | Qos::Latched => self.writer(),
+        }
+    }
+}
+
+/// Metadata of a received sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleInfo {
+    /// The writer's source timestamp, if it sent one.
+    pub source_time: Option<Time>,
+}
+
+/// A typed publisher that counts failed writes.
+pub struct Publisher<M: RosMessage> {
+    inner: ros2_client::Publisher<M>,
+    topic: String,
+    sent: u64,
+    failed: u64,
+}
+
+impl<M: RosMessage> Publisher<M> {
+    /// Creates a publisher of `M` on `topic`.
+    pub fn new(node: &mut Node, topic: &str, qos: Qos) -> Result<Self, RuntimeError> {
+        let t = M::TYPE;
+        let dds_topic = node
+            .create_topic(&topic_name(topic)?, MessageTypeName::new(t.package, t.name), &qos.writer())
+            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
+        let inner = node
+            .create_publisher(&dds_topic, Some(qos.writer()))
+            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
+        Ok(Publisher { inner, topic: topic.to_string(), sent: 0, failed: 0 })
+    }
+
+    /// Writes `msg`. A failure is counted and returned; it never blocks longer than the QoS
+    /// preset allows.
+    pub fn publish(&mut self, msg: M) -> Result<(), RuntimeError> {
+        match self.inner.publish(msg) {
+            Ok(()) => {
+                self.sent += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.failed += 1;
+                Err(RuntimeError::Publish { topic: self.topic.clone(), message: e.to_string() })
+            }
+        }
+    }
+
+    /// Number of readers matched right now.
+    pub fn matched(&self, node: &Node) -> usize {
+        self.inner.get_subscription_count(node)
+    }
+
+    /// Samples written.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Writes that failed.
+    pub fn failed(&self) -> u64 {
+        self.failed
+    }
+
+    /// The topic as given.
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+}
+
+/// A typed subscription. Samples that do not decode are skipped and counted, never returned.
+pub struct Subscription<M: RosMessage> {
+    inner: ros2_client::Subscription<M>,
+    topic: String,
+    received: u64,
+    malformed: u64,
+}
+
+impl<M: RosMessage> Subscription<M> {
+    /// Subscribes to `M` on `topic`.
+    pub fn new(node: &mut Node, topic: &str, qos: Qos) -> Result<Self, RuntimeError> {
+        let t = M::TYPE;
+        let dds_topic = node
+            .create_topic(&topic_name(topic)?, MessageTypeName::new(t.package, t.name), &qos.reader())
+            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
+        let inner = node
+            .create_subscription(&dds_topic, Some(qos.reader()))
+            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
+        Ok(Subscription { inner, topic: topic.to_string(), received: 0, malformed: 0 })
+    }
+
+    /// The next sample, if one is waiting. Undecodable samples are skipped (and counted).
+    /// After a [`crate::Waiter`] wake-up, call this until it returns `None`.
+    pub fn take(&mut self) -> Option<(M, SampleInfo)> {
+        // Bounded so a stream of bad samples cannot keep the caller here forever.
+        for _ in 0..1024 {
+            match self.inner.take() {
+                Ok(Some((m, info))) => {
+                    self.received += 1;
+                    let source_time = info.source_timestamp().map(|t| Time::from_nanos(t.to_nanos()));
+                    return Some((m, SampleInfo { source_time }));
+                }
+                Ok(None) => return None,
+                Err(e) => {
+                    self.malformed += 1;
+                    tracing::warn!(topic = %self.topic, error = %e, "dropped undecodable sample");
+                }
+            }
+        }
+        None
+    }
+
+    /// The newest waiting sample, discarding older ones (keep-latest semantics).
+    pub fn take_latest(&mut self) -> Option<(M, SampleInfo)> {
+        let mut last = None;
+        while let Some(s) = self.take() {
+            last = Some(s);
+        }
+        last
+    }
+
+    /// Number of writers matched right now.
+    pub fn matched(&self, node: &Node) -> usize {
+        self.inner.get_publisher_count(node)
+    }
+
+    /// Samples decoded.
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Samples that could not be decoded.
+    pub fn malformed(&self) -> u64 {
+        self.malformed
+    }
+
+    /// The topic as given.
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+
+    pub(crate) fn source(&mut self) -> &mut ros2_client::Subscription<M> {
+        &mut self.inner
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn domain_precedence_cli_config_env_default() {
+        assert_eq!(resolve_domain_id(Some(3), Some(4), Some("5")).ok(), Some(3));
+        assert_eq!(resolve_domain_id(None, Some(4), Some("5")).ok(), Some(4));
+        assert_eq!(resolve_domain_id(None, None, Some(" 5 ")).ok(), Some(5));
+        assert_eq!(resolve_domain_id(None, None, Some("")).ok(), Some(0));
+        assert_eq!(resolve_domain_id(None, None, None).ok(), Some(0));
+        let e = resolve_domain_id(None, None, Some("x")).expect_err("bad env");
+        assert!(e.to_string().contains("ROS_DOMAIN_ID"), "{e}");
+        assert!(resolve_domain_id(Some(233), None, None).is_err());
+    }
+
+    #[test]
+    fn network_parsing() {
+        assert_eq!("loopback".parse(), Ok(Network::Loopback));
+        assert_eq!("all".parse(), Ok(Network::All));
+        assert_eq!("eth0".parse(), Ok(Network::Interface("eth0".into())));
+        assert_eq!(
+            "192.168.123.10,127.0.0.1".parse(),
+            Ok(Network::Addresses(vec![[192, 168, 123, 10].into(), [127, 0, 0, 1].into()]))
+        );
+        assert_eq!(network_addresses(&Network::Loopback).ok(), Some(Some(vec![[127, 0, 0, 1].into()])));
+        let e = network_addresses(&Network::Interface("no-such-if0".into())).expect_err("missing");
+        assert!(e.to_string().contains("no-such-if0"), "{e}");
+        assert!(network_addresses(&Network::Interface("lo".into())).is_ok());
+    }
+
+    #[test]
+    fn dds_config_from_yaml() {
+        let c: DdsConfig =
+            crate::config::from_str("domain_id: 7\nnetwork: eth0\n", crate::config::Origin("t".into()), &[])
+                .expect("parse");
+        assert_eq!(c, DdsConfig { domain_id: Some(7), network: Network::Interface("eth0".into()) });
+        let c: DdsConfig =
+            crate::config::from_str("network: loopback\n", crate::config::Origin("t".into()), &[]).expect("parse");
+        assert_eq!(c.network, Network::Loopback);
+        let e = crate::config::from_str::<DdsConfig>("domain_id: 300\n", crate::config::Origin("t".into()), &[])
+            .expect_err("range");
+        assert!(e.to_string().contains("key `domain_id`"), "{e}");
+    }
+
+    #[test]
+    fn unitree_and_ros_spellings_name_one_topic() {
+        let node = ros2_client::NodeName::new("/", "n").expect("node name");
+        for (given, dds) in [("rt/lowcmd", "rt/lowcmd"), ("/lowcmd", "rt/lowcmd"), ("/rpl/state", "rt/rpl/state")] {
+            assert_eq!(topic_name(given).expect(given).to_dds_name("rt", &node, ""), dds);
+        }
+        assert!(topic_name("/bad//name").is_err());
+    }
+}

@@ -1,0 +1,257 @@
+//! [`RplNode`]: what a node's `main` builds first: logging, the ROS 2 context and node, the clock,
+//! shutdown on signals, and the heartbeat.
+
+use std::{
+    path::PathBuf,
+    time::{Duration, Instant},
+};
+
+use ros2_client::{Context, Node, NodeName, NodeOptions};
+use rpl_msgs::{RosMessage, rosgraph_msgs::Clock as ClockMsg, rpl_msgs::NodeHealth};
+use serde::Deserialize;
+
+use crate::{
+    Clock, Publisher, Qos, RuntimeError, Shutdown, Subscription, Wake, Waiter,
+    config::{KeyError, Validate},
+    dds::{self, DdsConfig, Network},
+    health::{HEALTH_TOPIC, Heartbeat},
+    logging::{self, LogFormat},
+};
+
+/// Command-line options every node takes (flatten into the node's own `clap` parser).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct CommonArgs {
+    /// Node config file (YAML).
+    #[arg(long, short = 'c', value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override a config key, e.g. `--set watchdog.max_target_age=0.05` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// DDS domain (default: config `runtime.dds.domain_id`, else ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// DDS network: `loopback`, `all`, an interface name or a comma-separated address list.
+    #[arg(long)]
+    pub network: Option<Network>,
+    /// Use ROS `/clock` sim time instead of the wall clock.
+    #[arg(long)]
+    pub use_sim_time: bool,
+    /// Log format.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    /// Log filter, e.g. `debug` or `info,rpl_runtime=trace` (default: RUST_LOG, else info).
+    #[arg(long)]
+    pub log: Option<String>,
+}
+
+/// The `runtime:` section of every node config.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuntimeConfig {
+    /// Domain and network.
+    #[serde(default)]
+    pub dds: DdsConfig,
+    /// Use `/clock` sim time.
+    #[serde(default)]
+    pub use_sim_time: bool,
+    /// Seconds between heartbeats on `/rpl/health`.
+    #[serde(default = "default_heartbeat")]
+    pub heartbeat_period: f64,
+}
+
+fn default_heartbeat() -> f64 {
+    1.0
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        RuntimeConfig { dds: DdsConfig::default(), use_sim_time: false, heartbeat_period: 1.0 }
+    }
+}
+
+impl Validate for RuntimeConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        self.dds.validate().map_err(|e| e.under("dds"))?;
+        if !(self.heartbeat_period.is_finite() && self.heartbeat_period > 0.0) {
+            return Err(KeyError::new("heartbeat_period", "must be a positive number of seconds"));
+        }
+        Ok(())
+    }
+}
+
+/// A running node: context, ROS 2 node, clock, shutdown flag and heartbeat.
+/// Dropping it leaves the DDS domain; peers are told (SPDP/SEDP dispose).
+pub struct RplNode {
+    // Field order matters on drop: the node before the context.
+    node: Node,
+    health: Publisher<NodeHealth>,
+    heartbeat: Heartbeat,
+    clock: Clock,
+    shutdown: Shutdown,
+    clock_thread: Option<std::thread::JoinHandle<()>>,
+    context: Context,
+    domain_id: u16,
+}
+
+impl RplNode {
+    /// Starts logging and joins the domain as `/<namespace>/<name>`. `args` win over `config`.
+    pub fn start(
+        namespace: &str,
+        name: &str,
+        config: &RuntimeConfig,
+        args: &CommonArgs,
+    ) -> Result<RplNode, RuntimeError> {
+        logging::init(args.log_format, args.log.as_deref());
+        let env = std::env::var("ROS_DOMAIN_ID").ok();
+        let domain_id = dds::resolve_domain_id(args.domain_id, config.dds.domain_id, env.as_deref())?;
+        let network = args.network.clone().unwrap_or_else(|| config.dds.network.clone());
+        let shutdown = Shutdown::on_signals()?;
+        let context = dds::create_context(domain_id, &network)?;
+        let node_name = NodeName::new(namespace, name)
+            .map_err(|e| RuntimeError::Dds(format!("node name {namespace}/{name}: {e:?}")))?;
+        let mut node = context
+            .new_node(node_name, NodeOptions::new().enable_rosout(false))
+            .map_err(|e| RuntimeError::Dds(format!("node: {e}")))?;
+        let use_sim_time = args.use_sim_time || config.use_sim_time;
+        let clock = if use_sim_time { Clock::sim() } else { Clock::wall() };
+        let clock_thread = if use_sim_time {
+            let sub = Subscription::<ClockMsg>::new(&mut node, "/clock", Qos::Control)?;
+            Some(spawn_clock_thread(sub, clock.clone(), shutdown.clone())?)
+        } else {
+            None
+        };
+        let health = Publisher::new(&mut node, HEALTH_TOPIC, Qos::Command)?;
+        let fq = node.fully_qualified_name();
+        let period = Duration::from_secs_f64(config.heartbeat_period);
+        tracing::info!(node = %fq, domain_id, ?network, sim_time = use_sim_time, "node started");
+        Ok(RplNode {
+            heartbeat: Heartbeat::new(&fq, period, Instant::now()),
+            node,
+            health,
+            clock,
+            shutdown,
+            clock_thread,
+            context,
+            domain_id,
+        })
+    }
+
+    /// Publisher of `M` on `topic` (`/rpl/state`, or Unitree's `rt/lowcmd` spelling).
+    pub fn publisher<M: RosMessage>(&mut self, topic: &str, qos: Qos) -> Result<Publisher<M>, RuntimeError> {
+        Publisher::new(&mut self.node, topic, qos)
+    }
+
+    /// Subscription to `M` on `topic`.
+    pub fn subscription<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Subscription<M>, RuntimeError> {
+        Subscription::new(&mut self.node, topic, qos)
+    }
+
+    /// A waiter woken by this node's shutdown.
+    pub fn waiter(&self) -> Result<Waiter, RuntimeError> {
+        Waiter::new(&self.shutdown)
+    }
+
+    /// The node's clock (wall or sim).
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// The shutdown flag (set by SIGINT/SIGTERM).
+    pub fn shutdown(&self) -> &Shutdown {
+        &self.shutdown
+    }
+
+    /// The underlying ros2-client node (matching counts, graph queries).
+    pub fn ros_node(&self) -> &Node {
+        &self.node
+    }
+
+    /// The DDS domain in use.
+    pub fn domain_id(&self) -> u16 {
+        self.domain_id
+    }
+
+    /// Time until the next heartbeat; use it to bound waits.
+    pub fn until_heartbeat(&self) -> Duration {
+        self.heartbeat.until_due(Instant::now())
+    }
+
+    /// Publishes a heartbeat if one is due.
+    pub fn heartbeat(&mut self, level: u8, message: &str, counters: &[(&str, u64)]) {
+        let stamp = self.clock.now();
+        if let Some(msg) = self.heartbeat.poll(Instant::now(), stamp, level, message, counters) {
+            if let Err(e) = self.health.publish(msg.clone()) {
+                tracing::debug!(error = %e, "heartbeat not sent");
+            }
+        }
+    }
+
+    /// Waits with `waiter` until input, `timeout` or shutdown, publishing heartbeats on time
+    /// meanwhile. Returns [`Wake::Timeout`] only when `timeout` itself passed.
+    pub fn wait(
+        &mut self,
+        waiter: &mut Waiter,
+        timeout: Option<Duration>,
+        counters: &[(&str, u64)],
+    ) -> Result<Wake, RuntimeError> {
+        let deadline = timeout.map(|t| Instant::now() + t);
+        loop {
+            self.heartbeat(0, "ok", counters);
+            let mut slice = self.until_heartbeat();
+            if let Some(d) = deadline {
+                slice = slice.min(d.saturating_duration_since(Instant::now()));
+            }
+            match waiter.wait(Some(slice))? {
+                Wake::Timeout if deadline.is_some_and(|d| Instant::now() >= d) => return Ok(Wake::Timeout),
+                Wake::Timeout => continue,
+                other => return Ok(other),
+            }
+        }
+    }
+
+    /// The ros2-client context.
+    pub fn context(&self) -> &Context {
+        &self.context
+    }
+}
+
+impl Drop for RplNode {
+    fn drop(&mut self) {
+        self.shutdown.request();
+        if let Some(t) = self.clock_thread.take() {
+            let _ = t.join();
+        }
+        tracing::info!(node = %self.node.fully_qualified_name(), "node stopped");
+    }
+}
+
+fn spawn_clock_thread(
+    mut sub: Subscription<ClockMsg>,
+    clock: Clock,
+    shutdown: Shutdown,
+) -> Result<std::thread::JoinHandle<()>, RuntimeError> {
+    let mut waiter = Waiter::new(&shutdown)?;
+    waiter.register(&mut sub)?;
+    std::thread::Builder::new()
+        .name("rpl-clock".into())
+        .spawn(move || {
+            loop {
+                while let Some((m, _)) = sub.take() {
+                    clock.set_sim_time(m.clock);
+                }
+                match waiter.wait(Some(Duration::from_millis(200))) {
+                    Ok(Wake::Shutdown) => break,
+                    Ok(_) => {}
+                    Err(e) => {
+                        tracing::error!(error = %e, "clock thread stopped");
+                        break;
+                    }
+                }
+            }
+        })
+        .map_err(|e| RuntimeError::Io { what: "clock thread".into(), source: e })
+}
