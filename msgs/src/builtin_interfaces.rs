@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 use crate::ros_message;
 
 /// A point in time: seconds and nanoseconds since the epoch (or since sim start on sim time).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize,
+)]
 pub struct Time {
     /// Whole seconds.
     pub sec: i32,
@@ -15,7 +17,9 @@ pub struct Time {
 ros_message!(Time, "defs", "builtin_interfaces", "Time", []);
 
 /// A span of time in seconds and nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize,
+)]
 pub struct Duration {
     /// Whole seconds.
     pub sec: i32,

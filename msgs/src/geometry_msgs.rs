@@ -16,14 +16,14 @@ pub struct Vector3 {
 }
 ros_message!(Vector3, "defs", "geometry_msgs", "Vector3", []);
 
-/// A position [m].
+/// A position (m).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Point {
-    /// x [m].
+    /// x (m).
     pub x: f64,
-    /// y [m].
+    /// y (m).
     pub y: f64,
-    /// z [m].
+    /// z (m).
     pub z: f64,
 }
 ros_message!(Point, "defs", "geometry_msgs", "Point", []);
@@ -79,7 +79,7 @@ pub struct PoseWithCovariance {
 }
 ros_message!(PoseWithCovariance, "defs", "geometry_msgs", "PoseWithCovariance", [Pose]);
 
-/// Linear [m/s] and angular [rad/s] velocity.
+/// Linear (m/s) and angular (rad/s) velocity.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Twist {
     /// Linear velocity.
@@ -113,7 +113,7 @@ ros_message!(TwistWithCovariance, "defs", "geometry_msgs", "TwistWithCovariance"
 /// A rigid transform.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Transform {
-    /// Translation [m].
+    /// Translation (m).
     pub translation: Vector3,
     /// Rotation.
     pub rotation: Quaternion,

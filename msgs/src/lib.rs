@@ -79,6 +79,15 @@ pub trait RosMessage:
 {
     /// Name and definition of this type.
     const TYPE: &'static TypeDescription;
+
+    /// For types that carry a checksum (Unitree's `LowCmd`, `LowState`): whether it matches.
+    /// `None` for types without one.
+    fn checksum_ok(&self) -> Option<bool> {
+        None
+    }
+
+    /// For types that carry a checksum: recompute and store it. No-op otherwise.
+    fn stamp_checksum(&mut self) {}
 }
 
 /// Calls back with a message type chosen at run time by name (see [`visit_type`]).
@@ -165,14 +174,12 @@ pub fn find_type(name: &str) -> Option<&'static TypeDescription> {
 fn type_matches(t: &TypeDescription, name: &str) -> bool {
     name == t.full_name
         || name == t.dds_name
-        || name
-            .split_once('/')
-            .is_some_and(|(p, n)| p == t.package && n == t.name)
+        || name.split_once('/').is_some_and(|(p, n)| p == t.package && n == t.name)
 }
 
 /// Implements [`RosMessage`] for a type whose `.msg` file is `<dir>/<pkg>/msg/<Name>.msg`.
 macro_rules! ros_message {
-    ($ty:ty, $dir:literal, $pkg:literal, $name:literal, [$($dep:ty),* $(,)?]) => {
+    ($ty:ty, $dir:literal, $pkg:literal, $name:literal, [$($dep:ty),* $(,)?] $(, $crc:ident)?) => {
         impl $crate::RosMessage for $ty {
             const TYPE: &'static $crate::TypeDescription = &$crate::TypeDescription {
                 package: $pkg,
@@ -184,6 +191,15 @@ macro_rules! ros_message {
                 )),
                 dependencies: &[$(<$dep as $crate::RosMessage>::TYPE),*],
             };
+            $($crate::ros_message!(@$crc);)?
+        }
+    };
+    (@crc) => {
+        fn checksum_ok(&self) -> Option<bool> {
+            Some(self.crc_ok())
+        }
+        fn stamp_checksum(&mut self) {
+            self.stamp_crc();
         }
     };
 }

@@ -15,19 +15,19 @@ pub struct LocomotionCommand {
     pub header: Header,
     /// [`Self::MODE_STANCE`] or [`Self::MODE_WALK`].
     pub mode: u8,
-    /// Forward velocity [m/s].
+    /// Forward velocity (m/s).
     pub vx: f32,
-    /// Lateral velocity [m/s], left positive.
+    /// Lateral velocity (m/s), left positive.
     pub vy: f32,
-    /// Yaw rate [rad/s].
+    /// Yaw rate (rad/s).
     pub yaw_rate: f32,
-    /// Pelvis height target [m].
+    /// Pelvis height target (m).
     pub base_height: f32,
-    /// Torso yaw target [rad].
+    /// Torso yaw target (rad).
     pub waist_yaw: f32,
-    /// Torso roll target [rad].
+    /// Torso roll target (rad).
     pub waist_roll: f32,
-    /// Torso pitch target [rad].
+    /// Torso pitch target (rad).
     pub waist_pitch: f32,
 }
 ros_message!(LocomotionCommand, "ros2", "rpl_msgs", "LocomotionCommand", [Header]);
@@ -46,7 +46,7 @@ pub struct UpperBodyCommand {
     pub header: Header,
     /// unitree_hg motor indices.
     pub joint_indices: Vec<u8>,
-    /// Absolute targets [rad], one per index.
+    /// Absolute targets (rad), one per index.
     pub q: Vec<f32>,
 }
 ros_message!(UpperBodyCommand, "ros2", "rpl_msgs", "UpperBodyCommand", [Header]);
@@ -64,7 +64,7 @@ pub struct JointTargets {
     pub source: String,
     /// unitree_hg motor indices.
     pub joint_indices: Vec<u8>,
-    /// Position targets [rad].
+    /// Position targets (rad).
     pub q: Vec<f32>,
     /// Per-joint kp, or empty for the bridge's configured gains.
     pub kp: Vec<f32>,
@@ -162,19 +162,19 @@ pub struct RobotState {
     pub tick: u32,
     /// Robot type from LowState.
     pub mode_machine: u8,
-    /// Joint positions [rad].
+    /// Joint positions (rad).
     pub q: [f32; NUM_JOINTS],
-    /// Joint velocities [rad/s].
+    /// Joint velocities (rad/s).
     pub dq: [f32; NUM_JOINTS],
-    /// Estimated joint torques [N m].
+    /// Estimated joint torques (N m).
     pub tau_est: [f32; NUM_JOINTS],
     /// Pelvis orientation w, x, y, z.
     pub quaternion: [f32; 4],
-    /// Pelvis angular velocity, body frame [rad/s].
+    /// Pelvis angular velocity, body frame (rad/s).
     pub gyroscope: [f32; 3],
-    /// Body-frame acceleration [m/s^2].
+    /// Body-frame acceleration (m/s^2).
     pub accelerometer: [f32; 3],
-    /// Roll, pitch, yaw [rad].
+    /// Roll, pitch, yaw (rad).
     pub rpy: [f32; 3],
     /// Gravity direction (0, 0, -1) in the pelvis frame.
     pub projected_gravity: [f32; 3],
@@ -198,9 +198,9 @@ pub struct DepthObservation {
     pub height: u32,
     /// Columns per camera image.
     pub width: u32,
-    /// Near clip [m].
+    /// Near clip (m).
     pub near: f32,
-    /// Far clip [m].
+    /// Far clip (m).
     pub far: f32,
     /// `[camera][row][col]`, `cameras * height * width` values.
     pub data: Vec<f32>,
@@ -216,7 +216,7 @@ pub struct BridgeStatus {
     pub state: u8,
     /// Why the last transition happened.
     pub reason: String,
-    /// Time in the current state [s].
+    /// Time in the current state (s).
     pub time_in_state: f64,
     /// `FAULT_*` bits active now.
     pub faults: u32,
@@ -230,7 +230,7 @@ pub struct BridgeStatus {
     pub targets_rejected: u64,
     /// LowCmd frames sent.
     pub lowcmd_sent: u64,
-    /// Age of the newest targets [s], -1 if none.
+    /// Age of the newest targets (s), -1 if none.
     pub target_age: f64,
 }
 ros_message!(BridgeStatus, "ros2", "rpl_msgs", "BridgeStatus", [Header]);
@@ -328,7 +328,10 @@ mod tests {
         raw[12..16].copy_from_slice(&1.0f32.to_le_bytes());
         raw[20..24].copy_from_slice(&(-1.0f32).to_le_bytes());
         let r = WirelessRemote::from_raw(&raw);
-        assert_eq!(r.buttons, WirelessRemote::BUTTON_R1 | WirelessRemote::BUTTON_START | WirelessRemote::BUTTON_A);
+        assert_eq!(
+            r.buttons,
+            WirelessRemote::BUTTON_R1 | WirelessRemote::BUTTON_START | WirelessRemote::BUTTON_A
+        );
         assert!(r.pressed(WirelessRemote::BUTTON_A | WirelessRemote::BUTTON_R1));
         assert!(!r.pressed(WirelessRemote::BUTTON_B));
         assert_eq!((r.lx, r.rx, r.ry, r.ly), (0.5, -0.25, 1.0, -1.0));
@@ -343,7 +346,11 @@ mod tests {
                 .lines()
                 .find(|l| l.split('#').next().unwrap_or("").contains(&format!(" {name}=")))
                 .unwrap_or_else(|| panic!("{name} missing"));
-            let v: u64 = line.split('=').nth(1).and_then(|v| v.split('#').next()).map(str::trim)
+            let v: u64 = line
+                .split('=')
+                .nth(1)
+                .and_then(|v| v.split('#').next())
+                .map(str::trim)
                 .and_then(|v| v.parse().ok())
                 .unwrap_or_else(|| panic!("{name} unparsable"));
             assert_eq!(v, value, "{name}");
@@ -354,36 +361,50 @@ mod tests {
         check(lc, "MODE_WALK", 1);
         let wr = WirelessRemote::TYPE.definition;
         for (n, v) in [
-            ("BUTTON_R1", WirelessRemote::BUTTON_R1), ("BUTTON_L1", WirelessRemote::BUTTON_L1),
-            ("BUTTON_START", WirelessRemote::BUTTON_START), ("BUTTON_SELECT", WirelessRemote::BUTTON_SELECT),
-            ("BUTTON_R2", WirelessRemote::BUTTON_R2), ("BUTTON_L2", WirelessRemote::BUTTON_L2),
-            ("BUTTON_F1", WirelessRemote::BUTTON_F1), ("BUTTON_F2", WirelessRemote::BUTTON_F2),
-            ("BUTTON_A", WirelessRemote::BUTTON_A), ("BUTTON_B", WirelessRemote::BUTTON_B),
-            ("BUTTON_X", WirelessRemote::BUTTON_X), ("BUTTON_Y", WirelessRemote::BUTTON_Y),
-            ("BUTTON_UP", WirelessRemote::BUTTON_UP), ("BUTTON_RIGHT", WirelessRemote::BUTTON_RIGHT),
-            ("BUTTON_DOWN", WirelessRemote::BUTTON_DOWN), ("BUTTON_LEFT", WirelessRemote::BUTTON_LEFT),
+            ("BUTTON_R1", WirelessRemote::BUTTON_R1),
+            ("BUTTON_L1", WirelessRemote::BUTTON_L1),
+            ("BUTTON_START", WirelessRemote::BUTTON_START),
+            ("BUTTON_SELECT", WirelessRemote::BUTTON_SELECT),
+            ("BUTTON_R2", WirelessRemote::BUTTON_R2),
+            ("BUTTON_L2", WirelessRemote::BUTTON_L2),
+            ("BUTTON_F1", WirelessRemote::BUTTON_F1),
+            ("BUTTON_F2", WirelessRemote::BUTTON_F2),
+            ("BUTTON_A", WirelessRemote::BUTTON_A),
+            ("BUTTON_B", WirelessRemote::BUTTON_B),
+            ("BUTTON_X", WirelessRemote::BUTTON_X),
+            ("BUTTON_Y", WirelessRemote::BUTTON_Y),
+            ("BUTTON_UP", WirelessRemote::BUTTON_UP),
+            ("BUTTON_RIGHT", WirelessRemote::BUTTON_RIGHT),
+            ("BUTTON_DOWN", WirelessRemote::BUTTON_DOWN),
+            ("BUTTON_LEFT", WirelessRemote::BUTTON_LEFT),
         ] {
             check(wr, n, u64::from(v));
         }
         let bs = BridgeStatus::TYPE.definition;
         for (n, v) in [
-            ("STATE_ZERO_TORQUE", BridgeStatus::STATE_ZERO_TORQUE), ("STATE_RAMP", BridgeStatus::STATE_RAMP),
-            ("STATE_HOLD", BridgeStatus::STATE_HOLD), ("STATE_ACTIVE", BridgeStatus::STATE_ACTIVE),
+            ("STATE_ZERO_TORQUE", BridgeStatus::STATE_ZERO_TORQUE),
+            ("STATE_RAMP", BridgeStatus::STATE_RAMP),
+            ("STATE_HOLD", BridgeStatus::STATE_HOLD),
+            ("STATE_ACTIVE", BridgeStatus::STATE_ACTIVE),
             ("STATE_DAMPING", BridgeStatus::STATE_DAMPING),
         ] {
             check(bs, n, u64::from(v));
         }
         for (n, v) in [
-            ("FAULT_STATE_STALE", BridgeStatus::FAULT_STATE_STALE), ("FAULT_TARGETS_STALE", BridgeStatus::FAULT_TARGETS_STALE),
-            ("FAULT_TILT", BridgeStatus::FAULT_TILT), ("FAULT_ESTOP", BridgeStatus::FAULT_ESTOP),
+            ("FAULT_STATE_STALE", BridgeStatus::FAULT_STATE_STALE),
+            ("FAULT_TARGETS_STALE", BridgeStatus::FAULT_TARGETS_STALE),
+            ("FAULT_TILT", BridgeStatus::FAULT_TILT),
+            ("FAULT_ESTOP", BridgeStatus::FAULT_ESTOP),
             ("FAULT_BAD_INPUT", BridgeStatus::FAULT_BAD_INPUT),
         ] {
             check(bs, n, u64::from(v));
         }
         let br = BridgeRequest::TYPE.definition;
         for (n, v) in [
-            ("REQUEST_ZERO_TORQUE", BridgeRequest::REQUEST_ZERO_TORQUE), ("REQUEST_START", BridgeRequest::REQUEST_START),
-            ("REQUEST_ACTIVATE", BridgeRequest::REQUEST_ACTIVATE), ("REQUEST_DAMP", BridgeRequest::REQUEST_DAMP),
+            ("REQUEST_ZERO_TORQUE", BridgeRequest::REQUEST_ZERO_TORQUE),
+            ("REQUEST_START", BridgeRequest::REQUEST_START),
+            ("REQUEST_ACTIVATE", BridgeRequest::REQUEST_ACTIVATE),
+            ("REQUEST_DAMP", BridgeRequest::REQUEST_DAMP),
             ("REQUEST_ESTOP", BridgeRequest::REQUEST_ESTOP),
         ] {
             check(br, n, u64::from(v));

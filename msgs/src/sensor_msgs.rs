@@ -59,7 +59,7 @@ pub struct CameraInfo {
     pub distortion_model: String,
     /// Distortion parameters.
     pub d: Vec<f64>,
-    /// Row-major 3x3 intrinsics [fx 0 cx; 0 fy cy; 0 0 1].
+    /// Row-major 3x3 intrinsics (fx 0 cx; 0 fy cy; 0 0 1).
     pub k: [f64; 9],
     /// Row-major 3x3 rectification rotation.
     pub r: [f64; 9],
@@ -83,18 +83,18 @@ pub struct Imu {
     pub orientation: Quaternion,
     /// Row-major 3x3.
     pub orientation_covariance: [f64; 9],
-    /// [rad/s], IMU frame.
+    /// (rad/s), IMU frame.
     pub angular_velocity: Vector3,
     /// Row-major 3x3.
     pub angular_velocity_covariance: [f64; 9],
-    /// [m/s^2], IMU frame.
+    /// (m/s^2), IMU frame.
     pub linear_acceleration: Vector3,
     /// Row-major 3x3.
     pub linear_acceleration_covariance: [f64; 9],
 }
 ros_message!(Imu, "defs", "sensor_msgs", "Imu", [Header, Quaternion, Vector3]);
 
-/// Named joint positions [rad], velocities [rad/s] and efforts [N m]; arrays may be empty.
+/// Named joint positions (rad), velocities (rad/s) and efforts (N m); arrays may be empty.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {
     /// Stamp.

@@ -22,11 +22,11 @@ pub const NUM_MOTORS: usize = 35;
 pub struct MotorCmd {
     /// 0 = no torque, 1 = enabled.
     pub mode: u8,
-    /// Target position [rad].
+    /// Target position (rad).
     pub q: f32,
-    /// Target velocity [rad/s].
+    /// Target velocity (rad/s).
     pub dq: f32,
-    /// Feed-forward torque [N m].
+    /// Feed-forward torque (N m).
     pub tau: f32,
     /// Position gain.
     pub kp: f32,
@@ -52,7 +52,7 @@ pub struct LowCmd {
     /// Unitree CRC of the other fields (see the module docs).
     pub crc: u32,
 }
-ros_message!(LowCmd, "ros2", "unitree_hg", "LowCmd", [MotorCmd]);
+ros_message!(LowCmd, "ros2", "unitree_hg", "LowCmd", [MotorCmd], crc);
 
 impl Default for LowCmd {
     fn default() -> Self {
@@ -71,11 +71,11 @@ impl Default for LowCmd {
 pub struct IMUState {
     /// Orientation w, x, y, z.
     pub quaternion: [f32; 4],
-    /// Angular velocity, body frame [rad/s].
+    /// Angular velocity, body frame (rad/s).
     pub gyroscope: [f32; 3],
-    /// Acceleration, body frame [m/s^2].
+    /// Acceleration, body frame (m/s^2).
     pub accelerometer: [f32; 3],
-    /// Roll, pitch, yaw [rad].
+    /// Roll, pitch, yaw (rad).
     pub rpy: [f32; 3],
     /// Temperature.
     pub temperature: i16,
@@ -87,13 +87,13 @@ ros_message!(IMUState, "ros2", "unitree_hg", "IMUState", []);
 pub struct MotorState {
     /// Motor mode.
     pub mode: u8,
-    /// Position [rad].
+    /// Position (rad).
     pub q: f32,
-    /// Velocity [rad/s].
+    /// Velocity (rad/s).
     pub dq: f32,
-    /// Acceleration [rad/s^2].
+    /// Acceleration (rad/s^2).
     pub ddq: f32,
-    /// Estimated torque [N m].
+    /// Estimated torque (N m).
     pub tau_est: f32,
     /// Temperatures.
     pub temperature: [i16; 2],
@@ -132,7 +132,7 @@ pub struct LowState {
     /// Unitree CRC of the other fields.
     pub crc: u32,
 }
-ros_message!(LowState, "ros2", "unitree_hg", "LowState", [IMUState, MotorState]);
+ros_message!(LowState, "ros2", "unitree_hg", "LowState", [IMUState, MotorState], crc);
 
 impl Default for LowState {
     fn default() -> Self {
@@ -250,12 +250,8 @@ impl LowState {
         w[2] = two_u8(self.mode_pr, self.mode_machine);
         w[3] = self.tick;
         let imu = &self.imu_state;
-        let floats = imu
-            .quaternion
-            .iter()
-            .chain(&imu.gyroscope)
-            .chain(&imu.accelerometer)
-            .chain(&imu.rpy);
+        let floats =
+            imu.quaternion.iter().chain(&imu.gyroscope).chain(&imu.accelerometer).chain(&imu.rpy);
         for (slot, f) in w[4..17].iter_mut().zip(floats) {
             *slot = f.to_bits();
         }
@@ -428,7 +424,13 @@ mod tests {
     #[test]
     fn lowstate_packing_places_every_field() {
         // Each field set to a distinct value must land at its C offset.
-        let mut s = LowState { version: [1, 2], mode_pr: 3, mode_machine: 5, tick: 77, ..LowState::default() };
+        let mut s = LowState {
+            version: [1, 2],
+            mode_pr: 3,
+            mode_machine: 5,
+            tick: 77,
+            ..LowState::default()
+        };
         s.imu_state.quaternion = [1.0, 0.5, 0.25, 0.125];
         s.imu_state.rpy[2] = -2.0;
         s.imu_state.temperature = -3;

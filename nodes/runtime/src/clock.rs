@@ -32,7 +32,9 @@ impl Clock {
     /// A sim clock at zero, not yet valid: it advances only through [`Clock::set_sim_time`]
     /// (the runtime feeds it from `/clock`).
     pub fn sim() -> Clock {
-        Clock { inner: Arc::new(Inner::Sim { ns: AtomicI64::new(0), valid: AtomicBool::new(false) }) }
+        Clock {
+            inner: Arc::new(Inner::Sim { ns: AtomicI64::new(0), valid: AtomicBool::new(false) }),
+        }
     }
 
     /// Whether this is sim time.

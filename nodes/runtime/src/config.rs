@@ -122,9 +122,7 @@ pub fn from_str<T: DeserializeOwned + Validate>(
         let key = if key == "." { "<root>".to_string() } else { key };
         ConfigError::Key { origin: origin.clone(), key, message: e.into_inner().to_string() }
     })?;
-    parsed
-        .validate()
-        .map_err(|k| ConfigError::Key { origin, key: k.key, message: k.message })?;
+    parsed.validate().map_err(|k| ConfigError::Key { origin, key: k.key, message: k.message })?;
     Ok(parsed)
 }
 
@@ -132,14 +130,15 @@ pub fn from_str<T: DeserializeOwned + Validate>(
 /// `text`). Missing intermediate maps are created; unknown keys are then caught by the typed
 /// deserialization.
 pub fn apply_override(root: &mut Value, arg: &str) -> Result<(), ConfigError> {
-    let err = |message: &str| ConfigError::Override { arg: arg.to_string(), message: message.into() };
+    let err =
+        |message: &str| ConfigError::Override { arg: arg.to_string(), message: message.into() };
     let (path, raw) = arg.split_once('=').ok_or_else(|| err("expected key.path=value"))?;
     let path = path.trim();
     if path.is_empty() || path.split('.').any(str::is_empty) {
         return Err(err("empty key"));
     }
-    let value: Value = serde_yaml_ng::from_str(raw)
-        .map_err(|e| err(&format!("value is not YAML: {e}")))?;
+    let value: Value =
+        serde_yaml_ng::from_str(raw).map_err(|e| err(&format!("value is not YAML: {e}")))?;
     let mut node = root;
     let mut walked = String::new();
     for part in path.split('.') {
@@ -225,8 +224,8 @@ mod tests {
             }
             other => panic!("{other}"),
         }
-        let e = parse("name: b\nwatchdog: {max_target_age: 1}\ngains: [1, x]\n", &[])
-            .expect_err("seq");
+        let e =
+            parse("name: b\nwatchdog: {max_target_age: 1}\ngains: [1, x]\n", &[]).expect_err("seq");
         assert!(e.to_string().contains("key `gains[1]`"), "{e}");
     }
 

@@ -1,6 +1,5 @@
 //! The one place that talks to ros2-client / RustDDS: context creation (domain, network
-//! selection), topic naming, QoS presets, and typed publishers and subscriptions that count what
-//! they could not send or decode.
+//! selection), topic naming, QoS presets, discovery queries.
 
 use std::{net::IpAddr, time::Duration};
 
@@ -8,7 +7,7 @@ use ros2_client::{
     Context, MessageTypeName, Name, Node,
     qos::{Durability, History, QosProfile, Reliability, WhenFull},
 };
-use rpl_msgs::{RosMessage, builtin_interfaces::Time};
+use rpl_msgs::RosMessage;
 use rustdds::DomainParticipantBuilder;
 use serde::Deserialize;
 
@@ -120,7 +119,9 @@ pub fn network_addresses(network: &Network) -> Result<Option<Vec<IpAddr>>, Runti
                 .ok_or_else(|| RuntimeError::Network(format!("no interface named `{name}`")))?;
             let v4: Vec<IpAddr> = iface.ipv4.iter().map(|n| IpAddr::V4(n.addr())).collect();
             if v4.is_empty() {
-                return Err(RuntimeError::Network(format!("interface `{name}` has no IPv4 address")));
+                return Err(RuntimeError::Network(format!(
+                    "interface `{name}` has no IPv4 address"
+                )));
             }
             Ok(Some(v4))
         }
@@ -145,7 +146,48 @@ pub fn topic_name(topic: &str) -> Result<Name, RuntimeError> {
         Some(rest) => format!("/{rest}"),
         None => topic.to_string(),
     };
-    Name::parse(&ros).map_err(|e| RuntimeError::Topic { topic: topic.into(), message: format!("{e:?}") })
+    Name::parse(&ros)
+        .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: format!("{e:?}") })
+}
+
+/// The DDS spelling of a topic (`rt/...`).
+pub fn dds_topic(topic: &str) -> Result<String, RuntimeError> {
+    let root = ros2_client::NodeName::new("/", "n")
+        .map_err(|e| RuntimeError::Dds(format!("node name: {e:?}")))?;
+    Ok(topic_name(topic)?.to_dds_name("rt", &root, ""))
+}
+
+/// Readers on `topic` that discovery knows of (other participants', as announced by SEDP).
+pub fn discovered_readers(context: &Context, topic: &str) -> Result<usize, RuntimeError> {
+    let name = dds_topic(topic)?;
+    Ok(context
+        .domain_participant()
+        .discovered_readers()
+        .iter()
+        .filter(|r| r.subscription_topic_data.topic_name() == &name)
+        .count())
+}
+
+/// Writers on `topic` that discovery knows of.
+pub fn discovered_writers(context: &Context, topic: &str) -> Result<usize, RuntimeError> {
+    let name = dds_topic(topic)?;
+    Ok(context
+        .domain_participant()
+        .discovered_writers()
+        .iter()
+        .filter(|w| w.publication_topic_data.topic_name == name)
+        .count())
+}
+
+/// Creates the DDS topic for `M` under `topic`.
+pub(crate) fn create_topic<M: RosMessage>(
+    node: &mut Node,
+    topic: &str,
+    qos: &QosProfile,
+) -> Result<rustdds::Topic, RuntimeError> {
+    let t = M::TYPE;
+    node.create_topic(&topic_name(topic)?, MessageTypeName::new(t.package, t.name), qos)
+        .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })
 }
 
 /// QoS presets. Each gives the writer and the reader side.
@@ -199,146 +241,6 @@ impl Qos {
     }
 }
 
-/// Metadata of a received sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SampleInfo {
-    /// The writer's source timestamp, if it sent one.
-    pub source_time: Option<Time>,
-}
-
-/// A typed publisher that counts failed writes.
-pub struct Publisher<M: RosMessage> {
-    inner: ros2_client::Publisher<M>,
-    topic: String,
-    sent: u64,
-    failed: u64,
-}
-
-impl<M: RosMessage> Publisher<M> {
-    /// Creates a publisher of `M` on `topic`.
-    pub fn new(node: &mut Node, topic: &str, qos: Qos) -> Result<Self, RuntimeError> {
-        let t = M::TYPE;
-        let dds_topic = node
-            .create_topic(&topic_name(topic)?, MessageTypeName::new(t.package, t.name), &qos.writer())
-            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
-        let inner = node
-            .create_publisher(&dds_topic, Some(qos.writer()))
-            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
-        Ok(Publisher { inner, topic: topic.to_string(), sent: 0, failed: 0 })
-    }
-
-    /// Writes `msg`. A failure is counted and returned; it never blocks longer than the QoS
-    /// preset allows.
-    pub fn publish(&mut self, msg: M) -> Result<(), RuntimeError> {
-        match self.inner.publish(msg) {
-            Ok(()) => {
-                self.sent += 1;
-                Ok(())
-            }
-            Err(e) => {
-                self.failed += 1;
-                Err(RuntimeError::Publish { topic: self.topic.clone(), message: e.to_string() })
-            }
-        }
-    }
-
-    /// Number of readers matched right now.
-    pub fn matched(&self, node: &Node) -> usize {
-        self.inner.get_subscription_count(node)
-    }
-
-    /// Samples written.
-    pub fn sent(&self) -> u64 {
-        self.sent
-    }
-
-    /// Writes that failed.
-    pub fn failed(&self) -> u64 {
-        self.failed
-    }
-
-    /// The topic as given.
-    pub fn topic(&self) -> &str {
-        &self.topic
-    }
-}
-
-/// A typed subscription. Samples that do not decode are skipped and counted, never returned.
-pub struct Subscription<M: RosMessage> {
-    inner: ros2_client::Subscription<M>,
-    topic: String,
-    received: u64,
-    malformed: u64,
-}
-
-impl<M: RosMessage> Subscription<M> {
-    /// Subscribes to `M` on `topic`.
-    pub fn new(node: &mut Node, topic: &str, qos: Qos) -> Result<Self, RuntimeError> {
-        let t = M::TYPE;
-        let dds_topic = node
-            .create_topic(&topic_name(topic)?, MessageTypeName::new(t.package, t.name), &qos.reader())
-            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
-        let inner = node
-            .create_subscription(&dds_topic, Some(qos.reader()))
-            .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: e.to_string() })?;
-        Ok(Subscription { inner, topic: topic.to_string(), received: 0, malformed: 0 })
-    }
-
-    /// The next sample, if one is waiting. Undecodable samples are skipped (and counted).
-    /// After a [`crate::Waiter`] wake-up, call this until it returns `None`.
-    pub fn take(&mut self) -> Option<(M, SampleInfo)> {
-        // Bounded so a stream of bad samples cannot keep the caller here forever.
-        for _ in 0..1024 {
-            match self.inner.take() {
-                Ok(Some((m, info))) => {
-                    self.received += 1;
-                    let source_time = info.source_timestamp().map(|t| Time::from_nanos(t.to_nanos()));
-                    return Some((m, SampleInfo { source_time }));
-                }
-                Ok(None) => return None,
-                Err(e) => {
-                    self.malformed += 1;
-                    tracing::warn!(topic = %self.topic, error = %e, "dropped undecodable sample");
-                }
-            }
-        }
-        None
-    }
-
-    /// The newest waiting sample, discarding older ones (keep-latest semantics).
-    pub fn take_latest(&mut self) -> Option<(M, SampleInfo)> {
-        let mut last = None;
-        while let Some(s) = self.take() {
-            last = Some(s);
-        }
-        last
-    }
-
-    /// Number of writers matched right now.
-    pub fn matched(&self, node: &Node) -> usize {
-        self.inner.get_publisher_count(node)
-    }
-
-    /// Samples decoded.
-    pub fn received(&self) -> u64 {
-        self.received
-    }
-
-    /// Samples that could not be decoded.
-    pub fn malformed(&self) -> u64 {
-        self.malformed
-    }
-
-    /// The topic as given.
-    pub fn topic(&self) -> &str {
-        &self.topic
-    }
-
-    pub(crate) fn source(&mut self) -> &mut ros2_client::Subscription<M> {
-        &mut self.inner
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -364,7 +266,10 @@ mod tests {
             "192.168.123.10,127.0.0.1".parse(),
             Ok(Network::Addresses(vec![[192, 168, 123, 10].into(), [127, 0, 0, 1].into()]))
         );
-        assert_eq!(network_addresses(&Network::Loopback).ok(), Some(Some(vec![[127, 0, 0, 1].into()])));
+        assert_eq!(
+            network_addresses(&Network::Loopback).ok(),
+            Some(Some(vec![[127, 0, 0, 1].into()]))
+        );
         let e = network_addresses(&Network::Interface("no-such-if0".into())).expect_err("missing");
         assert!(e.to_string().contains("no-such-if0"), "{e}");
         assert!(network_addresses(&Network::Interface("lo".into())).is_ok());
@@ -372,22 +277,32 @@ mod tests {
 
     #[test]
     fn dds_config_from_yaml() {
-        let c: DdsConfig =
-            crate::config::from_str("domain_id: 7\nnetwork: eth0\n", crate::config::Origin("t".into()), &[])
-                .expect("parse");
+        let c: DdsConfig = crate::config::from_str(
+            "domain_id: 7\nnetwork: eth0\n",
+            crate::config::Origin("t".into()),
+            &[],
+        )
+        .expect("parse");
         assert_eq!(c, DdsConfig { domain_id: Some(7), network: Network::Interface("eth0".into()) });
         let c: DdsConfig =
-            crate::config::from_str("network: loopback\n", crate::config::Origin("t".into()), &[]).expect("parse");
+            crate::config::from_str("network: loopback\n", crate::config::Origin("t".into()), &[])
+                .expect("parse");
         assert_eq!(c.network, Network::Loopback);
-        let e = crate::config::from_str::<DdsConfig>("domain_id: 300\n", crate::config::Origin("t".into()), &[])
-            .expect_err("range");
+        let e = crate::config::from_str::<DdsConfig>(
+            "domain_id: 300\n",
+            crate::config::Origin("t".into()),
+            &[],
+        )
+        .expect_err("range");
         assert!(e.to_string().contains("key `domain_id`"), "{e}");
     }
 
     #[test]
     fn unitree_and_ros_spellings_name_one_topic() {
         let node = ros2_client::NodeName::new("/", "n").expect("node name");
-        for (given, dds) in [("rt/lowcmd", "rt/lowcmd"), ("/lowcmd", "rt/lowcmd"), ("/rpl/state", "rt/rpl/state")] {
+        for (given, dds) in
+            [("rt/lowcmd", "rt/lowcmd"), ("/lowcmd", "rt/lowcmd"), ("/rpl/state", "rt/rpl/state")]
+        {
             assert_eq!(topic_name(given).expect(given).to_dds_name("rt", &node, ""), dds);
         }
         assert!(topic_name("/bad//name").is_err());

@@ -81,11 +81,20 @@ mod tests {
         let t0 = Instant::now();
         let mut h = Heartbeat::new("/rpl/bridge", Duration::from_secs(1), t0);
         let m = h.poll(t0, Time::default(), 0, "ok", &[("rx", 1)]).expect("first is due").clone();
-        assert_eq!((m.seq, m.node.as_str(), m.counter_values.as_slice()), (0, "/rpl/bridge", &[1u64][..]));
+        assert_eq!(
+            (m.seq, m.node.as_str(), m.counter_values.as_slice()),
+            (0, "/rpl/bridge", &[1u64][..])
+        );
         assert!(h.poll(t0 + Duration::from_millis(500), Time::default(), 0, "ok", &[]).is_none());
         assert_eq!(h.until_due(t0 + Duration::from_millis(500)), Duration::from_millis(500));
         let m = h
-            .poll(t0 + Duration::from_millis(3500), Time::default(), 1, "slow", &[("rx", 9), ("drop", 2)])
+            .poll(
+                t0 + Duration::from_millis(3500),
+                Time::default(),
+                1,
+                "slow",
+                &[("rx", 9), ("drop", 2)],
+            )
             .expect("due")
             .clone();
         assert_eq!(m.seq, 1);

@@ -38,12 +38,15 @@ pub mod dds;
 pub mod health;
 pub mod logging;
 mod node;
+mod pubsub;
+pub mod shm;
 mod shutdown;
 
 pub use clock::Clock;
-pub use dds::{Publisher, Qos, SampleInfo, Subscription};
+pub use dds::Qos;
 pub use node::{CommonArgs, RplNode, RuntimeConfig};
-pub use shutdown::{Shutdown, Wake, Waiter};
+pub use pubsub::{Publisher, SampleInfo, Subscription};
+pub use shutdown::{Shutdown, Waiter, Wake};
 
 /// Errors of the runtime.
 #[derive(Debug, thiserror::Error)]

@@ -13,15 +13,19 @@ pub enum LogFormat {
     Json,
 }
 
-/// Default filter: our crates at info, the DDS stack only when it warns.
-pub const DEFAULT_FILTER: &str = "info,rustdds=warn,ros2_client=warn,iceoryx2=warn";
+/// Default filter: our crates at info; the DDS stack only on errors (RustDDS warns about every
+/// unusable multicast join on loopback-only setups, which is expected there).
+pub const DEFAULT_FILTER: &str =
+    "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=error,iceoryx2=warn";
 
 /// Installs the global subscriber. `filter` is an `EnvFilter` directive (e.g. `debug` or
 /// `info,rpl_bridge=trace`); `RUST_LOG` is used when it is `None`. Calling it twice is harmless.
 pub fn init(format: LogFormat, filter: Option<&str>) {
     let filter = match filter {
         Some(f) => EnvFilter::new(f),
-        None => EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER)),
+        None => {
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER))
+        }
     };
     let registry = tracing_subscriber::registry().with(filter);
     let result = match format {

@@ -2,20 +2,21 @@
 //! shutdown on signals, and the heartbeat.
 
 use std::{
-    path::PathBuf,
+    path::{Path, PathBuf},
     time::{Duration, Instant},
 };
 
 use ros2_client::{Context, Node, NodeName, NodeOptions};
 use rpl_msgs::{RosMessage, rosgraph_msgs::Clock as ClockMsg, rpl_msgs::NodeHealth};
-use serde::Deserialize;
+use serde::{Deserialize, de::DeserializeOwned};
 
 use crate::{
-    Clock, Publisher, Qos, RuntimeError, Shutdown, Subscription, Wake, Waiter,
-    config::{KeyError, Validate},
+    Clock, Publisher, Qos, RuntimeError, Shutdown, Subscription, Waiter, Wake,
+    config::{self, ConfigError, KeyError, Validate},
     dds::{self, DdsConfig, Network},
     health::{HEALTH_TOPIC, Heartbeat},
     logging::{self, LogFormat},
+    shm::{ShmConfig, ShmNode},
 };
 
 /// Command-line options every node takes (flatten into the node's own `clap` parser).
@@ -44,6 +45,20 @@ pub struct CommonArgs {
     pub log: Option<String>,
 }
 
+impl CommonArgs {
+    /// Loads the node's config: `--config FILE`, else `default`, else an empty document (all
+    /// defaults), with the `--set` overrides applied. Errors name the file and the key.
+    pub fn load_config<T: DeserializeOwned + Validate>(
+        &self,
+        default: Option<&Path>,
+    ) -> Result<T, ConfigError> {
+        match self.config.as_deref().or(default) {
+            Some(path) => config::load(path, &self.overrides),
+            None => config::from_str("{}", config::Origin("<defaults>".into()), &self.overrides),
+        }
+    }
+}
+
 /// The `runtime:` section of every node config.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -57,6 +72,9 @@ pub struct RuntimeConfig {
     /// Seconds between heartbeats on `/rpl/health`.
     #[serde(default = "default_heartbeat")]
     pub heartbeat_period: f64,
+    /// Topics carried over local shared memory instead of DDS.
+    #[serde(default)]
+    pub shm: ShmConfig,
 }
 
 fn default_heartbeat() -> f64 {
@@ -65,13 +83,21 @@ fn default_heartbeat() -> f64 {
 
 impl Default for RuntimeConfig {
     fn default() -> Self {
-        RuntimeConfig { dds: DdsConfig::default(), use_sim_time: false, heartbeat_period: 1.0 }
+        RuntimeConfig {
+            dds: DdsConfig::default(),
+            use_sim_time: false,
+            heartbeat_period: 1.0,
+            shm: ShmConfig::default(),
+        }
     }
 }
 
 impl Validate for RuntimeConfig {
     fn validate(&self) -> Result<(), KeyError> {
         self.dds.validate().map_err(|e| e.under("dds"))?;
+        if self.shm.prefix.is_empty() || self.shm.prefix.contains('/') {
+            return Err(KeyError::new("shm.prefix", "must be a non-empty file-name prefix"));
+        }
         if !(self.heartbeat_period.is_finite() && self.heartbeat_period > 0.0) {
             return Err(KeyError::new("heartbeat_period", "must be a positive number of seconds"));
         }
@@ -89,6 +115,8 @@ pub struct RplNode {
     clock: Clock,
     shutdown: Shutdown,
     clock_thread: Option<std::thread::JoinHandle<()>>,
+    shm_config: ShmConfig,
+    shm: Option<ShmNode>,
     context: Context,
     domain_id: u16,
 }
@@ -103,7 +131,8 @@ impl RplNode {
     ) -> Result<RplNode, RuntimeError> {
         logging::init(args.log_format, args.log.as_deref());
         let env = std::env::var("ROS_DOMAIN_ID").ok();
-        let domain_id = dds::resolve_domain_id(args.domain_id, config.dds.domain_id, env.as_deref())?;
+        let domain_id =
+            dds::resolve_domain_id(args.domain_id, config.dds.domain_id, env.as_deref())?;
         let network = args.network.clone().unwrap_or_else(|| config.dds.network.clone());
         let shutdown = Shutdown::on_signals()?;
         let context = dds::create_context(domain_id, &network)?;
@@ -115,12 +144,12 @@ impl RplNode {
         let use_sim_time = args.use_sim_time || config.use_sim_time;
         let clock = if use_sim_time { Clock::sim() } else { Clock::wall() };
         let clock_thread = if use_sim_time {
-            let sub = Subscription::<ClockMsg>::new(&mut node, "/clock", Qos::Control)?;
+            let sub = Subscription::<ClockMsg>::dds(&mut node, "/clock", Qos::Control)?;
             Some(spawn_clock_thread(sub, clock.clone(), shutdown.clone())?)
         } else {
             None
         };
-        let health = Publisher::new(&mut node, HEALTH_TOPIC, Qos::Command)?;
+        let health = Publisher::dds(&mut node, HEALTH_TOPIC, Qos::Command)?;
         let fq = node.fully_qualified_name();
         let period = Duration::from_secs_f64(config.heartbeat_period);
         tracing::info!(node = %fq, domain_id, ?network, sim_time = use_sim_time, "node started");
@@ -131,14 +160,24 @@ impl RplNode {
             clock,
             shutdown,
             clock_thread,
+            shm_config: config.shm.clone(),
+            shm: None,
             context,
             domain_id,
         })
     }
 
-    /// Publisher of `M` on `topic` (`/rpl/state`, or Unitree's `rt/lowcmd` spelling).
-    pub fn publisher<M: RosMessage>(&mut self, topic: &str, qos: Qos) -> Result<Publisher<M>, RuntimeError> {
-        Publisher::new(&mut self.node, topic, qos)
+    /// Publisher of `M` on `topic` (`/rpl/state`, or Unitree's `rt/lowcmd` spelling): over shared
+    /// memory if the topic is listed in `runtime.shm.topics`, else over DDS with `qos`.
+    pub fn publisher<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Publisher<M>, RuntimeError> {
+        match self.shm_node_for(topic)? {
+            Some(shm) => Publisher::shm(shm, topic),
+            None => Publisher::dds(&mut self.node, topic, qos),
+        }
     }
 
     /// Subscription to `M` on `topic`.
@@ -147,7 +186,22 @@ impl RplNode {
         topic: &str,
         qos: Qos,
     ) -> Result<Subscription<M>, RuntimeError> {
-        Subscription::new(&mut self.node, topic, qos)
+        match self.shm_node_for(topic)? {
+            Some(shm) => Subscription::shm(shm, topic),
+            None => Subscription::dds(&mut self.node, topic, qos),
+        }
+    }
+
+    /// The shared-memory node if `topic` goes over shared memory (created on first use).
+    fn shm_node_for(&mut self, topic: &str) -> Result<Option<&ShmNode>, RuntimeError> {
+        if !self.shm_config.topics.iter().any(|t| t == topic) {
+            return Ok(None);
+        }
+        if self.shm.is_none() {
+            let name = self.node.fully_qualified_name();
+            self.shm = Some(ShmNode::new(&name, &self.shm_config.prefix)?);
+        }
+        Ok(self.shm.as_ref())
     }
 
     /// A waiter woken by this node's shutdown.
@@ -183,10 +237,10 @@ impl RplNode {
     /// Publishes a heartbeat if one is due.
     pub fn heartbeat(&mut self, level: u8, message: &str, counters: &[(&str, u64)]) {
         let stamp = self.clock.now();
-        if let Some(msg) = self.heartbeat.poll(Instant::now(), stamp, level, message, counters) {
-            if let Err(e) = self.health.publish(msg.clone()) {
-                tracing::debug!(error = %e, "heartbeat not sent");
-            }
+        if let Some(msg) = self.heartbeat.poll(Instant::now(), stamp, level, message, counters)
+            && let Err(e) = self.health.publish(msg.clone())
+        {
+            tracing::debug!(error = %e, "heartbeat not sent");
         }
     }
 
@@ -206,7 +260,9 @@ impl RplNode {
                 slice = slice.min(d.saturating_duration_since(Instant::now()));
             }
             match waiter.wait(Some(slice))? {
-                Wake::Timeout if deadline.is_some_and(|d| Instant::now() >= d) => return Ok(Wake::Timeout),
+                Wake::Timeout if deadline.is_some_and(|d| Instant::now() >= d) => {
+                    return Ok(Wake::Timeout);
+                }
                 Wake::Timeout => continue,
                 other => return Ok(other),
             }

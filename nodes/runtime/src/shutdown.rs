@@ -10,7 +10,7 @@ use std::{
     time::Duration,
 };
 
-use rustdds::mio1::{Events, Interest, Poll, Token, Waker, event::Source};
+use mio::{Events, Interest, Poll, Token, Waker, event::Source};
 
 use crate::RuntimeError;
 
@@ -115,8 +115,11 @@ impl Waiter {
         Ok(Waiter { poll, events: Events::with_capacity(64), shutdown: shutdown.clone(), next: 0 })
     }
 
-    /// Registers a raw mio source (DDS readers, shared-memory listeners).
-    pub fn register_source<S: Source + ?Sized>(&mut self, source: &mut S) -> Result<(), RuntimeError> {
+    /// Registers a raw mio source.
+    pub fn register_source<S: Source + ?Sized>(
+        &mut self,
+        source: &mut S,
+    ) -> Result<(), RuntimeError> {
         let token = Token(self.next);
         self.next += 1;
         self.poll
@@ -130,7 +133,7 @@ impl Waiter {
         &mut self,
         sub: &mut crate::Subscription<M>,
     ) -> Result<(), RuntimeError> {
-        self.register_source(sub.source())
+        sub.register(self)
     }
 
     /// Waits at most `timeout` (`None` = until something happens).

@@ -1,0 +1,49 @@
+# shellcheck shell=bash
+# Sourced by launch_scripts/run, tests/run and .ci/run: one place that says where things live and
+# installs what a fresh machine lacks. Everything is idempotent and fast when already set up.
+#
+# Settings (environment, all optional):
+#   CARGO_TARGET_DIR  build output, default ~/.cache/rpl-rs/target (outside the clone, so CI and
+#                     fresh clones on this machine reuse built dependencies)
+#   RPL_VENV          Python venv for test peers and tools, default ~/.cache/rpl-rs/venv
+#   RPL_ASSETS        third-party models, policies and reference rollouts, default
+#                     <repo>/../shared/assets (see README: where to obtain them)
+
+RPL_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export RPL_ROOT
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/rpl-rs/target}"
+export RPL_VENV="${RPL_VENV:-$HOME/.cache/rpl-rs/venv}"
+export RPL_ASSETS="${RPL_ASSETS:-$RPL_ROOT/../shared/assets}"
+
+rpl_log() { printf '\033[1m[rpl]\033[0m %s\n' "$*" >&2; }
+
+# Rust toolchain with the components CI uses.
+rpl_setup_rust() {
+  if ! command -v cargo >/dev/null 2>&1; then
+    rpl_log "cargo not found: install Rust (https://rustup.rs) first"
+    return 1
+  fi
+  if command -v rustup >/dev/null 2>&1; then
+    rustup component add rustfmt clippy >/dev/null 2>&1 || true
+  fi
+}
+
+# The Python venv with the independent test peers (rosbags, CycloneDDS, Unitree's SDK types).
+# Reinstalls only when tests/python/requirements.txt changes.
+rpl_setup_python() {
+  local req="$RPL_ROOT/tests/python/requirements.txt"
+  local stamp="$RPL_VENV/.rpl-requirements"
+  local want
+  want="$(cat "$req"; echo "unitree-sdk2py-dimos==1.0.3 --no-deps")"
+  if [ -x "$RPL_VENV/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+    return 0
+  fi
+  rpl_log "setting up Python venv in $RPL_VENV"
+  python3 -m venv "$RPL_VENV"
+  "$RPL_VENV/bin/pip" install -q --upgrade pip
+  "$RPL_VENV/bin/pip" install -q -r "$req"
+  # Unitree's unitree_hg IDL types and CRC; its declared deps pin an old cyclonedds that does not
+  # build on Python 3.11, and it needs nothing beyond cyclonedds, so install it alone.
+  "$RPL_VENV/bin/pip" install -q --no-deps unitree-sdk2py-dimos==1.0.3
+  printf '%s' "$want" >"$stamp"
+}

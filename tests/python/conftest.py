@@ -1,0 +1,46 @@
+"""Shared fixtures for the cross-language tests: where the Rust binaries and the .msg files are,
+and helpers to run them."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+MSGS = REPO / "msgs"
+
+
+def bin_dir() -> Path:
+    """Directory holding the built Rust binaries (set by tests/run, else the cargo default)."""
+    if "RPL_BIN_DIR" in os.environ:
+        return Path(os.environ["RPL_BIN_DIR"])
+    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    return target / "debug"
+
+
+def rpl_bin() -> Path:
+    path = bin_dir() / "rpl"
+    if not path.exists():
+        pytest.fail(f"{path} does not exist: build the workspace first (tests/run does)")
+    return path
+
+
+def run_rpl(*args: str, stdin: str = "", timeout: float = 120) -> str:
+    """Runs `rpl args...` to completion and returns stdout; fails the test on a non-zero exit."""
+    proc = subprocess.run(
+        [str(rpl_bin()), *args], input=stdin, capture_output=True, text=True, timeout=timeout
+    )
+    if proc.returncode != 0:
+        pytest.fail(f"rpl {' '.join(args)} exited {proc.returncode}:\n{proc.stderr[-4000:]}")
+    return proc.stdout
+
+
+def rpl_json_lines(*args: str, stdin: str = "") -> list:
+    return [json.loads(line) for line in run_rpl(*args, stdin=stdin).splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="session")
+def rpl_types() -> list:
+    return run_rpl("msg", "list").split()
