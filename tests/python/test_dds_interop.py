@@ -185,8 +185,8 @@ def test_sigterm_leaves_cleanly_and_peers_are_told(domain):
         wait_until(lambda: writer.get_matched_subscriptions(), 15, "the Rust reader")
         node.proc.send_signal(signal.SIGTERM)
         assert node.wait(10) == 0, node.stderr()
-        # The participant's lease is far longer than this: only an explicit dispose explains a
-        # prompt unmatch.
-        wait_until(lambda: not writer.get_matched_subscriptions(), 3, "the reader to be unmatched")
+        # RustDDS announces an infinite participant lease: only the explicit disposes sent on
+        # shutdown can unmatch the reader.
+        wait_until(lambda: not writer.get_matched_subscriptions(), 10, "the reader to be unmatched")
     finally:
         node.close()

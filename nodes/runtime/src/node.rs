@@ -275,12 +275,17 @@ impl RplNode {
     }
 }
 
+/// How long a stopping node keeps its DDS participant alive after its endpoints were dropped, so
+/// the SEDP disposes for them reach the peers before the participant itself goes.
+const LEAVE_LINGER: Duration = Duration::from_millis(100);
+
 impl Drop for RplNode {
     fn drop(&mut self) {
         self.shutdown.request();
         if let Some(t) = self.clock_thread.take() {
             let _ = t.join();
         }
+        std::thread::sleep(LEAVE_LINGER);
         tracing::info!(node = %self.node.fully_qualified_name(), "node stopped");
     }
 }
