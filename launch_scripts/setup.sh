@@ -8,12 +8,18 @@
 #   RPL_VENV          Python venv for test peers and tools, default ~/.cache/rpl-rs/venv
 #   RPL_ASSETS        third-party models, policies and reference rollouts, default
 #                     <repo>/../shared/assets (see README: where to obtain them)
+#   RPL_CACHE         downloaded tools (the MuJoCo library), default ~/.cache/rpl-rs
 
 RPL_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export RPL_ROOT
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/rpl-rs/target}"
 export RPL_VENV="${RPL_VENV:-$HOME/.cache/rpl-rs/venv}"
 export RPL_ASSETS="${RPL_ASSETS:-$RPL_ROOT/../shared/assets}"
+export RPL_CACHE="${RPL_CACHE:-$HOME/.cache/rpl-rs}"
+MUJOCO_VERSION=3.17.0
+# mujoco-rs links against the MuJoCo shared library in this directory (and the sim binaries carry
+# it as their rpath, so they run without LD_LIBRARY_PATH).
+export MUJOCO_DYNAMIC_LINK_DIR="$RPL_CACHE/mujoco-$MUJOCO_VERSION/lib"
 
 rpl_log() { printf '\033[1m[rpl]\033[0m %s\n' "$*" >&2; }
 
@@ -46,4 +52,27 @@ rpl_setup_python() {
   # build on Python 3.11, and it needs nothing beyond cyclonedds, so install it alone.
   "$RPL_VENV/bin/pip" install -q --no-deps unitree-sdk2py-dimos==1.0.3
   printf '%s' "$want" >"$stamp"
+}
+
+# The MuJoCo library for the sim, taken from the official PyPI wheel (Debian's is too old).
+rpl_setup_mujoco() {
+  local lib="$MUJOCO_DYNAMIC_LINK_DIR/libmujoco.so.$MUJOCO_VERSION"
+  if [ -f "$lib" ] && [ -e "$MUJOCO_DYNAMIC_LINK_DIR/libmujoco.so" ]; then
+    return 0
+  fi
+  rpl_log "fetching MuJoCo $MUJOCO_VERSION (PyPI wheel) into $MUJOCO_DYNAMIC_LINK_DIR"
+  local tmp
+  tmp="$(mktemp -d)"
+  python3 -m pip download -q --no-deps --only-binary=:all: -d "$tmp" "mujoco==$MUJOCO_VERSION"
+  mkdir -p "$MUJOCO_DYNAMIC_LINK_DIR"
+  python3 - "$tmp" "$MUJOCO_DYNAMIC_LINK_DIR" "$MUJOCO_VERSION" <<'PY'
+import glob, sys, zipfile
+src, dst, ver = sys.argv[1:]
+wheel = glob.glob(f"{src}/mujoco-{ver}-*.whl")[0]
+name = f"mujoco/libmujoco.so.{ver}"
+with zipfile.ZipFile(wheel) as z, open(f"{dst}/libmujoco.so.{ver}", "wb") as out:
+    out.write(z.read(name))
+PY
+  ln -sf "libmujoco.so.$MUJOCO_VERSION" "$MUJOCO_DYNAMIC_LINK_DIR/libmujoco.so"
+  rm -rf "$tmp"
 }

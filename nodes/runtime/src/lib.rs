@@ -38,6 +38,7 @@ pub mod dds;
 pub mod health;
 pub mod logging;
 mod node;
+pub mod paths;
 mod pubsub;
 pub mod shm;
 mod shutdown;

@@ -1,0 +1,58 @@
+# The FALCON G1 29-DoF MuJoCo model standing in for the robot (physics as in
+# policies/falcon_g1_29dof/SPEC.md: dt 0.005 s, start in the default pose at pelvis z 0.7842).
+runtime:
+  dds:
+    network: loopback
+sim:
+  model: "{assets}/robots/g1_29dof_falcon/scene_g1_29dof_freebase.xml"
+  timestep: 0.005
+  mode: lockstep
+  mode_machine: 5
+  # unitree_hg motor index -> joint (the policies' joint order).
+  motors:
+    - left_hip_pitch_joint   # 0
+    - left_hip_roll_joint   # 1
+    - left_hip_yaw_joint   # 2
+    - left_knee_joint   # 3
+    - left_ankle_pitch_joint   # 4
+    - left_ankle_roll_joint   # 5
+    - right_hip_pitch_joint   # 6
+    - right_hip_roll_joint   # 7
+    - right_hip_yaw_joint   # 8
+    - right_knee_joint   # 9
+    - right_ankle_pitch_joint   # 10
+    - right_ankle_roll_joint   # 11
+    - waist_yaw_joint   # 12
+    - waist_roll_joint   # 13
+    - waist_pitch_joint   # 14
+    - left_shoulder_pitch_joint   # 15
+    - left_shoulder_roll_joint   # 16
+    - left_shoulder_yaw_joint   # 17
+    - left_elbow_joint   # 18
+    - left_wrist_roll_joint   # 19
+    - left_wrist_pitch_joint   # 20
+    - left_wrist_yaw_joint   # 21
+    - right_shoulder_pitch_joint   # 22
+    - right_shoulder_roll_joint   # 23
+    - right_shoulder_yaw_joint   # 24
+    - right_elbow_joint   # 25
+    - right_wrist_roll_joint   # 26
+    - right_wrist_pitch_joint   # 27
+    - right_wrist_yaw_joint   # 28
+  base_body: pelvis
+  initial:
+    base_pos: [0.0, 0.0, 0.7842021823953048]   # lowest foot sphere on the floor
+    base_quat: [1.0, 0.0, 0.0, 0.0]
+    joint_pos:
+      left_hip_pitch_joint: -0.1
+      left_knee_joint: 0.3
+      left_ankle_pitch_joint: -0.2
+      right_hip_pitch_joint: -0.1
+      right_knee_joint: 0.3
+      right_ankle_pitch_joint: -0.2
+  # terrain: {family: stairs_up, level: 0.5, seed: 1}   # absent = the scene's flat floor
+  randomization:
+    enabled: false
+  lockstep:
+    timeout: 1.0
+    start_timeout: 60.0

@@ -1,0 +1,44 @@
+//! Where third-party assets live. Configs name asset files as `{assets}/robots/...`; `{assets}`
+//! is the one documented setting `RPL_ASSETS`, defaulting to `../shared/assets` next to the
+//! source tree this binary was built from.
+
+use std::path::{Path, PathBuf};
+
+/// The environment variable that points at the assets folder.
+pub const ASSETS_ENV: &str = "RPL_ASSETS";
+
+/// The assets folder: `$RPL_ASSETS`, else `<workspace>/../shared/assets`.
+pub fn assets_dir() -> PathBuf {
+    match std::env::var_os(ASSETS_ENV) {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/assets"),
+    }
+}
+
+/// Expands `{assets}` in a configured path; a relative result is taken relative to `base` (the
+/// directory of the config file that named it).
+pub fn expand(path: &str, base: Option<&Path>) -> PathBuf {
+    let expanded = if path.contains("{assets}") {
+        PathBuf::from(path.replace("{assets}", &assets_dir().to_string_lossy()))
+    } else {
+        PathBuf::from(path)
+    };
+    match base {
+        Some(b) if expanded.is_relative() => b.join(expanded),
+        _ => expanded,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expands_assets_and_relative_paths() {
+        let a = expand("{assets}/robots/x.xml", None);
+        assert!(a.ends_with("robots/x.xml"));
+        assert!(a.starts_with(assets_dir()));
+        assert_eq!(expand("m.xml", Some(Path::new("/cfg"))), PathBuf::from("/cfg/m.xml"));
+        assert_eq!(expand("/abs/m.xml", Some(Path::new("/cfg"))), PathBuf::from("/abs/m.xml"));
+    }
+}

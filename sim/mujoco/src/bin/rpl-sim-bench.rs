@@ -1,0 +1,2 @@
+//! `rpl-sim-bench`: the sim's speed (in progress).
+fn main() {}

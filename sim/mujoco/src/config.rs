@@ -1,0 +1,285 @@
+//! The sim node's configuration (`sim:` section of its YAML file).
+
+use std::collections::BTreeMap;
+
+use rpl_runtime::config::{KeyError, Validate};
+use rpl_terrain::TerrainSpec;
+use serde::Deserialize;
+
+/// How the sim advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Publish LowState for tick k, wait for the next LowCmd, apply it to physics step k+1.
+    #[default]
+    Lockstep,
+    /// Step at the wall-clock pace, applying the latest LowCmd, like the robot.
+    Realtime,
+}
+
+/// Initial state of an episode.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialState {
+    /// Pelvis position (m), world frame. With a terrain, x and y are relative to its spawn
+    /// point and z to the ground there.
+    pub base_pos: [f64; 3],
+    /// Pelvis orientation w, x, y, z.
+    #[serde(default = "identity")]
+    pub base_quat: [f64; 4],
+    /// Joint angles (rad) by joint name; joints not listed start at 0.
+    #[serde(default)]
+    pub joint_pos: BTreeMap<String, f64>,
+}
+
+fn identity() -> [f64; 4] {
+    [1.0, 0.0, 0.0, 0.0]
+}
+
+/// Lockstep timing.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LockstepConfig {
+    /// Wall seconds to wait for the LowCmd of a tick before stepping with the command in force
+    /// (counted and reported as a lockstep timeout).
+    #[serde(default = "default_timeout")]
+    pub timeout: f64,
+    /// Wall seconds to wait for a controller (a LowCmd writer and a LowState reader) at start.
+    #[serde(default = "default_start_timeout")]
+    pub start_timeout: f64,
+}
+
+fn default_timeout() -> f64 {
+    1.0
+}
+
+fn default_start_timeout() -> f64 {
+    60.0
+}
+
+impl Default for LockstepConfig {
+    fn default() -> Self {
+        LockstepConfig { timeout: default_timeout(), start_timeout: default_start_timeout() }
+    }
+}
+
+/// A range sampled uniformly per episode.
+pub type Range = [f64; 2];
+
+/// Domain randomization (the paper's appendix), sampled per episode from `seed`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RandomizationConfig {
+    /// Off by default: a deterministic nominal robot.
+    #[serde(default)]
+    pub enabled: bool,
+    /// Seed of the episode sampler.
+    #[serde(default)]
+    pub seed: u64,
+    /// Sliding friction of every contact (paper: U(0.5, 1.25)).
+    #[serde(default)]
+    pub friction: Option<Range>,
+    /// Scale of every link's mass (paper: U(0.9, 1.2)).
+    #[serde(default)]
+    pub link_mass_scale: Option<Range>,
+    /// Mass added to the base (kg) (paper: U(-1, 3)).
+    #[serde(default)]
+    pub base_mass_add: Option<Range>,
+    /// Base centre-of-mass offset per axis (m) (paper: x +-0.025, y +-0.05, z +-0.05).
+    #[serde(default)]
+    pub base_com_offset: Option<[Range; 3]>,
+    /// Control delay (s), applied as whole physics steps (paper: U(0, 0.020)).
+    #[serde(default)]
+    pub control_delay: Option<Range>,
+    /// Payload: a downward force (N) on each hand body (paper: force curriculum along z).
+    #[serde(default)]
+    pub hand_force_z: Option<Range>,
+    /// Bodies that carry the payload force.
+    #[serde(default = "default_hands")]
+    pub hand_bodies: Vec<String>,
+}
+
+fn default_hands() -> Vec<String> {
+    vec!["left_wrist_yaw_link".into(), "right_wrist_yaw_link".into()]
+}
+
+impl RandomizationConfig {
+    /// The paper's appendix ranges, enabled, with `seed`.
+    pub fn paper(seed: u64) -> RandomizationConfig {
+        RandomizationConfig {
+            enabled: true,
+            seed,
+            friction: Some([0.5, 1.25]),
+            link_mass_scale: Some([0.9, 1.2]),
+            base_mass_add: Some([-1.0, 3.0]),
+            base_com_offset: Some([[-0.025, 0.025], [-0.05, 0.05], [-0.05, 0.05]]),
+            control_delay: Some([0.0, 0.020]),
+            hand_force_z: None,
+            hand_bodies: default_hands(),
+        }
+    }
+}
+
+/// Topic names (the robot's own by default).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Topics {
+    /// Commands in.
+    #[serde(default = "t_lowcmd")]
+    pub lowcmd: String,
+    /// State out.
+    #[serde(default = "t_lowstate")]
+    pub lowstate: String,
+    /// Sim time out.
+    #[serde(default = "t_clock")]
+    pub clock: String,
+    /// Ground truth pelvis pose and velocity out (nav_msgs/Odometry; the robot has no such topic).
+    #[serde(default = "t_truth")]
+    pub ground_truth: String,
+}
+
+fn t_lowcmd() -> String {
+    "rt/lowcmd".into()
+}
+fn t_lowstate() -> String {
+    "rt/lowstate".into()
+}
+fn t_clock() -> String {
+    "/clock".into()
+}
+fn t_truth() -> String {
+    "/rpl/sim/ground_truth".into()
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            lowcmd: t_lowcmd(),
+            lowstate: t_lowstate(),
+            clock: t_clock(),
+            ground_truth: t_truth(),
+        }
+    }
+}
+
+/// Everything the sim needs to build its world and run.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// MJCF scene (may use `{assets}`).
+    pub model: String,
+    /// Physics time step (s).
+    pub timestep: f64,
+    /// Lockstep or real time.
+    #[serde(default)]
+    pub mode: Mode,
+    /// `mode_machine` reported in LowState (5 = G1 29 DoF rev 1.0).
+    #[serde(default = "default_mode_machine")]
+    pub mode_machine: u8,
+    /// unitree_hg motor index -> MJCF joint name (index 0 first). Each joint must be driven by
+    /// one actuator; its torque limit is the tighter of the actuator's ctrlrange and the joint's
+    /// actuatorfrcrange.
+    pub motors: Vec<String>,
+    /// The floating base body (its free joint is the root).
+    #[serde(default = "default_base")]
+    pub base_body: String,
+    /// Start state.
+    pub initial: InitialState,
+    /// Terrain; absent = the scene's own floor.
+    #[serde(default)]
+    pub terrain: Option<TerrainSpec>,
+    /// Name of the scene's floor geom, disabled when a terrain replaces it.
+    #[serde(default = "default_floor")]
+    pub floor_geom: String,
+    /// Domain randomization.
+    #[serde(default)]
+    pub randomization: RandomizationConfig,
+    /// Lockstep timing.
+    #[serde(default)]
+    pub lockstep: LockstepConfig,
+    /// Stop after this much sim time (s); absent = run until stopped.
+    #[serde(default)]
+    pub duration: Option<f64>,
+    /// Topic names.
+    #[serde(default)]
+    pub topics: Topics,
+}
+
+fn default_mode_machine() -> u8 {
+    5
+}
+fn default_base() -> String {
+    "pelvis".into()
+}
+fn default_floor() -> String {
+    "floor".into()
+}
+
+fn positive(key: &str, v: f64) -> Result<(), KeyError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(KeyError::new(key, format!("must be > 0, got {v}")))
+    }
+}
+
+fn range(key: &str, r: &Option<Range>) -> Result<(), KeyError> {
+    match r {
+        Some([lo, hi]) if !(lo.is_finite() && hi.is_finite() && lo <= hi) => Err(KeyError::new(
+            key,
+            format!("must be [low, high] with low <= high, got [{lo}, {hi}]"),
+        )),
+        _ => Ok(()),
+    }
+}
+
+impl Validate for SimConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        positive("timestep", self.timestep)?;
+        if self.timestep > 0.05 {
+            return Err(KeyError::new("timestep", "must be at most 0.05 s"));
+        }
+        if self.motors.is_empty() || self.motors.len() > rpl_msgs::unitree_hg::NUM_MOTORS {
+            return Err(KeyError::new("motors", "must list 1..=35 joint names"));
+        }
+        for (i, a) in self.motors.iter().enumerate() {
+            if self.motors[..i].contains(a) {
+                return Err(KeyError::new(
+                    format!("motors[{i}]"),
+                    format!("`{a}` is listed twice"),
+                ));
+            }
+        }
+        let q = &self.initial.base_quat;
+        let n = (q.iter().map(|x| x * x).sum::<f64>()).sqrt();
+        if !(n - 1.0).abs().lt(&1e-6) {
+            return Err(KeyError::new(
+                "initial.base_quat",
+                format!("must be a unit quaternion (norm {n})"),
+            ));
+        }
+        positive("lockstep.timeout", self.lockstep.timeout)?;
+        positive("lockstep.start_timeout", self.lockstep.start_timeout)?;
+        if let Some(d) = self.duration {
+            positive("duration", d)?;
+        }
+        let r = &self.randomization;
+        range("randomization.friction", &r.friction)?;
+        range("randomization.link_mass_scale", &r.link_mass_scale)?;
+        range("randomization.base_mass_add", &r.base_mass_add)?;
+        range("randomization.control_delay", &r.control_delay)?;
+        range("randomization.hand_force_z", &r.hand_force_z)?;
+        if let Some(axes) = &r.base_com_offset {
+            for (k, a) in axes.iter().enumerate() {
+                range(&format!("randomization.base_com_offset[{k}]"), &Some(*a))?;
+            }
+        }
+        if r.friction.is_some_and(|[lo, _]| lo <= 0.0) {
+            return Err(KeyError::new("randomization.friction", "must be positive"));
+        }
+        if r.control_delay.is_some_and(|[lo, _]| lo < 0.0) {
+            return Err(KeyError::new("randomization.control_delay", "must not be negative"));
+        }
+        Ok(())
+    }
+}

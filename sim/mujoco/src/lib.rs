@@ -1,0 +1,52 @@
+//! `rpl-sim`: a MuJoCo G1 that stands in for the robot by speaking its own interface
+//! (`rt/lowcmd` in, `rt/lowstate` out, with Unitree's CRC), plus `/clock` and a ground-truth
+//! topic the robot does not have.
+//!
+//! - [`World`] (the only MuJoCo code): loads the MJCF scene and the configured terrain
+//!   ([`rpl_terrain`]; each convex part becomes a mesh geom), maps unitree_hg motor slots to
+//!   joints by name, and steps physics with the motor law `tau = tau_ff + kp (q* - q) +
+//!   kd (dq* - dq)` ([`pd::motor_torque`]) clipped to the model's limits, recomputed every step.
+//! - [`gate::CommandGate`]: only frames whose CRC verifies and whose floats are finite reach the
+//!   physics; the last good command stays in force; control delay.
+//! - [`Sim`]: world + gate + episode randomization, the pure core the node and the tests drive:
+//!   `offer(cmd)`, `advance()`, `lowstate()`.
+//! - The `rpl-sim` binary runs it on DDS, in lockstep (deterministic, as fast as the round trips
+//!   allow) or in real time; `rpl-sim-bench` measures it.
+//!
+//! What it does not do: no rendering (the depth ray caster is its own crate), no policy.
+
+pub mod config;
+pub mod gate;
+pub mod imu;
+pub mod node;
+pub mod pd;
+mod sim;
+mod world;
+
+pub use pd::PdTarget;
+pub use sim::{Sim, SimCounts};
+pub use world::{BaseState, EpisodeSample, World};
+
+/// Errors of the sim.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The MJCF model could not be loaded or compiled.
+    #[error("model {path}: {message}")]
+    Model {
+        /// The scene file.
+        path: String,
+        /// MuJoCo's message.
+        message: String,
+    },
+    /// A config value does not fit the model.
+    #[error("config key `{key}`: {message}")]
+    Config {
+        /// Dotted key under `sim`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The terrain could not be added to the model.
+    #[error("terrain: {0}")]
+    Terrain(String),
+}

@@ -1,0 +1,482 @@
+//! The MuJoCo world: model loading (scene + generated terrain), the motor map, one physics step
+//! with the motor law, the robot's state as LowState, ground truth, and per-episode domain
+//! randomization. The only module that talks to MuJoCo.
+
+use std::path::Path;
+
+use mujoco_rs::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rpl_msgs::unitree_hg::{LowCmd, LowState, NUM_MOTORS};
+use rpl_terrain::Terrain;
+
+use crate::{
+    SimError,
+    config::{RandomizationConfig, SimConfig},
+    imu,
+    pd::{PdTarget, motor_torque},
+};
+
+/// One driven joint.
+#[derive(Debug, Clone, Copy)]
+struct Motor {
+    qpos: usize,
+    dof: usize,
+    actuator: usize,
+    limit: (f64, f64),
+}
+
+/// Values drawn for one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSample {
+    /// Sliding friction of every geom, if randomized.
+    pub friction: Option<f64>,
+    /// Per-body mass scale (index = body id), if randomized.
+    pub link_mass_scale: Option<Vec<f64>>,
+    /// Mass added to the base (kg).
+    pub base_mass_add: f64,
+    /// Base COM offset (m).
+    pub base_com_offset: [f64; 3],
+    /// Control delay in physics steps.
+    pub delay_steps: usize,
+    /// Downward force on each hand (N).
+    pub hand_force_z: f64,
+}
+
+impl EpisodeSample {
+    /// The nominal robot (nothing randomized).
+    pub fn nominal() -> EpisodeSample {
+        EpisodeSample {
+            friction: None,
+            link_mass_scale: None,
+            base_mass_add: 0.0,
+            base_com_offset: [0.0; 3],
+            delay_steps: 0,
+            hand_force_z: 0.0,
+        }
+    }
+
+    /// Draws an episode from `cfg` for a model with `nbody` bodies and step `dt`.
+    pub fn draw(cfg: &RandomizationConfig, episode: u64, nbody: usize, dt: f64) -> EpisodeSample {
+        if !cfg.enabled {
+            return EpisodeSample::nominal();
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        rng.set_stream(episode);
+        let mut u = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] };
+        let friction = cfg.friction.map(&mut u);
+        let link_mass_scale = cfg.link_mass_scale.map(|r| (0..nbody).map(|_| u(r)).collect());
+        let base_mass_add = cfg.base_mass_add.map_or(0.0, &mut u);
+        let base_com_offset = cfg.base_com_offset.map_or([0.0; 3], |a| [u(a[0]), u(a[1]), u(a[2])]);
+        let delay_steps = cfg.control_delay.map_or(0, |r| (u(r) / dt).round() as usize);
+        let hand_force_z = cfg.hand_force_z.map_or(0.0, &mut u);
+        EpisodeSample {
+            friction,
+            link_mass_scale,
+            base_mass_add,
+            base_com_offset,
+            delay_steps,
+            hand_force_z,
+        }
+    }
+}
+
+/// The simulated robot.
+pub struct World {
+    data: MjData<Box<MjModel>>,
+    nominal: Box<MjModel>,
+    motors: Vec<Motor>,
+    /// Actuators that are not motors (e.g. FALCON's six dummy base motors): always 0.
+    idle_actuators: Vec<usize>,
+    base_body: usize,
+    base_qpos: usize,
+    base_dof: usize,
+    hands: Vec<usize>,
+    hand_force_z: f64,
+    initial_qpos: Vec<f64>,
+    tau: [f64; NUM_MOTORS],
+    targets: [PdTarget; NUM_MOTORS],
+    step: u64,
+    terrain: Option<Terrain>,
+    sample: EpisodeSample,
+}
+
+fn load_error(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Model { path: path.display().to_string(), message: e.to_string() }
+}
+
+impl World {
+    /// Loads `model_path` (plus the configured terrain) and places the robot in its initial state.
+    pub fn new(cfg: &SimConfig, model_path: &Path) -> Result<World, SimError> {
+        let terrain = cfg
+            .terrain
+            .as_ref()
+            .map(|t| t.build())
+            .transpose()
+            .map_err(|e| SimError::Config { key: "terrain".into(), message: e.to_string() })?;
+        let mut spec = MjSpec::from_xml(model_path).map_err(|e| load_error(model_path, e))?;
+        if let Some(t) = &terrain {
+            add_terrain(&mut spec, t)?;
+        }
+        let mut model = spec.compile().map_err(|e| load_error(model_path, e))?;
+        model.opt_mut().timestep = cfg.timestep;
+        if terrain.is_some() {
+            let floor =
+                model.name_to_id(MjtObjBase::mjOBJ_GEOM, &cfg.floor_geom).ok_or_else(|| {
+                    SimError::Config {
+                        key: "floor_geom".into(),
+                        message: format!(
+                            "no geom named `{}` to replace with the terrain",
+                            cfg.floor_geom
+                        ),
+                    }
+                })?;
+            model.geom_contype_mut()[floor] = 0;
+            model.geom_conaffinity_mut()[floor] = 0;
+            model.geom_rgba_mut()[floor][3] = 0.0;
+        }
+
+        let joint = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_JOINT, name);
+        let mut motors = Vec::with_capacity(cfg.motors.len());
+        let trn = model.actuator_trnid();
+        for (i, name) in cfg.motors.iter().enumerate() {
+            let key = || format!("motors[{i}]");
+            let j = joint(name).ok_or_else(|| SimError::Config {
+                key: key(),
+                message: format!("no joint named `{name}` in the model"),
+            })?;
+            let actuators: Vec<usize> =
+                (0..trn.len()).filter(|&a| trn[a][0] as usize == j).collect();
+            let [actuator] = actuators[..] else {
+                return Err(SimError::Config {
+                    key: key(),
+                    message: format!(
+                        "joint `{name}` must be driven by exactly one actuator, found {}",
+                        actuators.len()
+                    ),
+                });
+            };
+            let mut lo = f64::NEG_INFINITY;
+            let mut hi = f64::INFINITY;
+            if model.actuator_ctrllimited()[actuator] {
+                let r = model.actuator_ctrlrange()[actuator];
+                (lo, hi) = (lo.max(r[0]), hi.min(r[1]));
+            }
+            if model.jnt_actfrclimited()[j] {
+                let r = model.jnt_actfrcrange()[j];
+                (lo, hi) = (lo.max(r[0]), hi.min(r[1]));
+            }
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(SimError::Config {
+                    key: key(),
+                    message: format!("joint `{name}` has no torque limit in the model"),
+                });
+            }
+            motors.push(Motor {
+                qpos: model.jnt_qposadr()[j] as usize,
+                dof: model.jnt_dofadr()[j] as usize,
+                actuator,
+                limit: (lo, hi),
+            });
+        }
+        let idle_actuators =
+            (0..trn.len()).filter(|a| !motors.iter().any(|m| m.actuator == *a)).collect();
+
+        let base_body =
+            model.name_to_id(MjtObjBase::mjOBJ_BODY, &cfg.base_body).ok_or_else(|| {
+                SimError::Config {
+                    key: "base_body".into(),
+                    message: format!("no body `{}`", cfg.base_body),
+                }
+            })?;
+        let root = (0..model.njnt() as usize)
+            .find(|&j| {
+                model.jnt_bodyid()[j] as usize == base_body
+                    && model.jnt_type()[j] == MjtJoint::mjJNT_FREE
+            })
+            .ok_or_else(|| SimError::Config {
+                key: "base_body".into(),
+                message: format!("body `{}` has no free joint", cfg.base_body),
+            })?;
+        let base_qpos = model.jnt_qposadr()[root] as usize;
+        let base_dof = model.jnt_dofadr()[root] as usize;
+
+        let mut hands = Vec::new();
+        for (k, h) in cfg.randomization.hand_bodies.iter().enumerate() {
+            if cfg.randomization.hand_force_z.is_some() {
+                hands.push(model.name_to_id(MjtObjBase::mjOBJ_BODY, h).ok_or_else(|| {
+                    SimError::Config {
+                        key: format!("randomization.hand_bodies[{k}]"),
+                        message: format!("no body `{h}`"),
+                    }
+                })?);
+            }
+        }
+
+        // Initial configuration: base pose (relative to the terrain's spawn point) and joints.
+        let mut initial_qpos = model.qpos0().to_vec();
+        let offset = terrain.as_ref().map_or([0.0; 3], |t| t.spawn);
+        for k in 0..3 {
+            initial_qpos[base_qpos + k] = cfg.initial.base_pos[k] + offset[k];
+        }
+        initial_qpos[base_qpos + 3..base_qpos + 7].copy_from_slice(&cfg.initial.base_quat);
+        for (name, q) in &cfg.initial.joint_pos {
+            let j = joint(name).ok_or_else(|| SimError::Config {
+                key: format!("initial.joint_pos.{name}"),
+                message: "no such joint in the model".into(),
+            })?;
+            initial_qpos[model.jnt_qposadr()[j] as usize] = *q;
+        }
+
+        let nominal = Box::new(model.clone());
+        let mut world = World {
+            data: MjData::new(Box::new(model)),
+            nominal,
+            motors,
+            idle_actuators,
+            base_body,
+            base_qpos,
+            base_dof,
+            hands,
+            hand_force_z: 0.0,
+            initial_qpos,
+            tau: [0.0; NUM_MOTORS],
+            targets: [PdTarget::default(); NUM_MOTORS],
+            step: 0,
+            terrain,
+            sample: EpisodeSample::nominal(),
+        };
+        world.reset(EpisodeSample::nominal());
+        Ok(world)
+    }
+
+    /// Starts an episode: the robot at its initial state with `sample` applied.
+    pub fn reset(&mut self, sample: EpisodeSample) {
+        if sample != self.sample {
+            // Randomize a copy of the pristine model; the previous episode's model is dropped.
+            let mut m = self.nominal.clone();
+            apply_sample(&mut m, &sample, self.base_body);
+            drop(self.data.swap_model(m));
+        }
+        self.data.reset();
+        self.data.set_const();
+        self.data.qpos_mut().copy_from_slice(&self.initial_qpos);
+        self.data.qvel_mut().fill(0.0);
+        self.data.forward();
+        self.hand_force_z = sample.hand_force_z;
+        self.sample = sample;
+        self.tau = [0.0; NUM_MOTORS];
+        self.step = 0;
+    }
+
+    /// The episode's sampled values.
+    pub fn sample(&self) -> &EpisodeSample {
+        &self.sample
+    }
+
+    /// Number of bodies in the model (for [`EpisodeSample::draw`]).
+    pub fn nbody(&self) -> usize {
+        self.data.model().nbody() as usize
+    }
+
+    /// Takes one physics step with the motor law from `cmd` recomputed for this step's state
+    /// (the f32 command fields are widened to f64).
+    pub fn step(&mut self, cmd: &LowCmd) {
+        for (t, m) in self.targets.iter_mut().zip(&cmd.motor_cmd) {
+            *t = PdTarget::from(m);
+        }
+        self.step_inner();
+    }
+
+    /// Takes one physics step with f64 motor targets (motor order). This is the sim's own
+    /// precision; the robot's interface (LowCmd) carries f32, which is what [`World::step`]
+    /// takes. Motors beyond `targets` are disabled.
+    pub fn step_targets(&mut self, targets: &[PdTarget]) {
+        for (i, t) in self.targets.iter_mut().enumerate() {
+            *t = targets.get(i).copied().unwrap_or_default();
+        }
+        self.step_inner();
+    }
+
+    fn step_inner(&mut self) {
+        let qpos = self.data.qpos();
+        let qvel = self.data.qvel();
+        for (i, m) in self.motors.iter().enumerate() {
+            self.tau[i] = motor_torque(&self.targets[i], qpos[m.qpos], qvel[m.dof], m.limit);
+        }
+        let ctrl = self.data.ctrl_mut();
+        for a in &self.idle_actuators {
+            ctrl[*a] = 0.0;
+        }
+        for (i, m) in self.motors.iter().enumerate() {
+            ctrl[m.actuator] = self.tau[i];
+        }
+        if !self.hands.is_empty() {
+            let f = self.xfrc();
+            let x = self.data.xfrc_applied_mut();
+            for h in &self.hands {
+                x[*h] = f;
+            }
+        }
+        self.data.step();
+        self.step += 1;
+    }
+
+    fn xfrc(&self) -> [f64; 6] {
+        [0.0, 0.0, -self.hand_force_z, 0.0, 0.0, 0.0]
+    }
+
+    /// Physics steps taken in this episode.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Sim time (s).
+    pub fn time(&self) -> f64 {
+        self.data.time()
+    }
+
+    /// Writes the robot's state into `out` (motors, pelvis IMU, tick, mode_machine) with its CRC.
+    /// Motor slots beyond the configured motors are zero.
+    pub fn fill_lowstate(&mut self, out: &mut LowState, mode_machine: u8) {
+        // Accelerations of the body frames (cacc) for the accelerometer.
+        self.data.rne_post_constraint();
+        let (qpos, qvel, qacc) = (self.data.qpos(), self.data.qvel(), self.data.qacc());
+        for (i, slot) in out.motor_state.iter_mut().enumerate() {
+            *slot = Default::default();
+            if let Some(m) = self.motors.get(i) {
+                slot.mode = 1;
+                slot.q = qpos[m.qpos] as f32;
+                slot.dq = qvel[m.dof] as f32;
+                slot.ddq = qacc[m.dof] as f32;
+                slot.tau_est = self.tau[i] as f32;
+            }
+        }
+        let b = self.base_qpos;
+        let quat = [qpos[b + 3], qpos[b + 4], qpos[b + 5], qpos[b + 6]];
+        let d = self.base_dof;
+        let gyro = [qvel[d + 3], qvel[d + 4], qvel[d + 5]];
+        let acc6 = self.data.object_acceleration(MjtObjBase::mjOBJ_BODY, self.base_body, true);
+        let imu = &mut out.imu_state;
+        imu.quaternion = quat.map(|x| x as f32);
+        imu.gyroscope = gyro.map(|x| x as f32);
+        imu.accelerometer = [acc6[3], acc6[4], acc6[5]].map(|x| x as f32);
+        imu.rpy = imu::rpy(quat).map(|x| x as f32);
+        imu.temperature = 0;
+        out.mode_pr = 0;
+        out.mode_machine = mode_machine;
+        out.tick = self.step as u32;
+        out.stamp_crc();
+    }
+
+    /// Pelvis pose and velocity: position (m) and orientation (w, x, y, z) in the world,
+    /// linear (m/s) and angular (rad/s) velocity in the pelvis frame.
+    pub fn base_state(&self) -> BaseState {
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        let (b, d) = (self.base_qpos, self.base_dof);
+        let quat = [qpos[b + 3], qpos[b + 4], qpos[b + 5], qpos[b + 6]];
+        BaseState {
+            position: [qpos[b], qpos[b + 1], qpos[b + 2]],
+            orientation: quat,
+            linear_velocity: imu::rotate_inverse(quat, [qvel[d], qvel[d + 1], qvel[d + 2]]),
+            angular_velocity: [qvel[d + 3], qvel[d + 4], qvel[d + 5]],
+        }
+    }
+
+    /// Joint angles of the configured motors, in motor order.
+    pub fn joint_positions(&self) -> Vec<f64> {
+        let qpos = self.data.qpos();
+        self.motors.iter().map(|m| qpos[m.qpos]).collect()
+    }
+
+    /// Full generalized position (for bit-exact comparisons).
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Full generalized velocity.
+    pub fn qvel(&self) -> &[f64] {
+        self.data.qvel()
+    }
+
+    /// The terrain in use, if any.
+    pub fn terrain(&self) -> Option<&Terrain> {
+        self.terrain.as_ref()
+    }
+
+    /// Number of configured motors.
+    pub fn motor_count(&self) -> usize {
+        self.motors.len()
+    }
+
+    /// Torque limits of the configured motors.
+    pub fn torque_limits(&self) -> Vec<(f64, f64)> {
+        self.motors.iter().map(|m| m.limit).collect()
+    }
+
+    /// The compiled model (read only).
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+}
+
+/// Pelvis pose and velocity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseState {
+    /// Position (m), world.
+    pub position: [f64; 3],
+    /// Orientation w, x, y, z.
+    pub orientation: [f64; 4],
+    /// Linear velocity (m/s), pelvis frame.
+    pub linear_velocity: [f64; 3],
+    /// Angular velocity (rad/s), pelvis frame.
+    pub angular_velocity: [f64; 3],
+}
+
+fn apply_sample(m: &mut MjModel, s: &EpisodeSample, base: usize) {
+    if let Some(f) = s.friction {
+        for g in m.geom_friction_mut().iter_mut() {
+            g[0] = f;
+        }
+    }
+    if let Some(scales) = &s.link_mass_scale {
+        let n = m.nbody() as usize;
+        for b in 1..n {
+            let k = scales.get(b).copied().unwrap_or(1.0);
+            m.body_mass_mut()[b] *= k;
+            for v in m.body_inertia_mut()[b].iter_mut() {
+                *v *= k;
+            }
+        }
+    }
+    if s.base_mass_add != 0.0 {
+        let mass = m.body_mass()[base];
+        let k = ((mass + s.base_mass_add) / mass).max(0.05);
+        m.body_mass_mut()[base] *= k;
+        for v in m.body_inertia_mut()[base].iter_mut() {
+            *v *= k;
+        }
+    }
+    for k in 0..3 {
+        m.body_ipos_mut()[base][k] += s.base_com_offset[k];
+    }
+}
+
+/// Adds each convex part of `t` as a mesh geom of the world body.
+fn add_terrain(spec: &mut MjSpec, t: &Terrain) -> Result<(), SimError> {
+    for (i, part) in t.parts.iter().enumerate() {
+        let name = format!("rpl_terrain_{i}");
+        let verts: Vec<f32> = part.vertices.iter().flat_map(|v| v.map(|x| x as f32)).collect();
+        let faces: Vec<i32> = part.faces.iter().flat_map(|f| f.map(|x| x as i32)).collect();
+        let mesh = spec.add_mesh();
+        mesh.set_name(&name).map_err(|e| SimError::Terrain(format!("{name}: {e}")))?;
+        mesh.set_uservert(&verts);
+        mesh.set_userface(&faces);
+        spec.world_body_mut()
+            .add_geom()
+            .with_type(MjtGeomBase::mjGEOM_MESH)
+            .with_meshname(&name)
+            .with_rgba([0.55, 0.5, 0.45, 1.0]);
+    }
+    Ok(())
+}
