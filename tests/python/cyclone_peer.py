@@ -98,3 +98,73 @@ def to_plain(obj):
     if isinstance(obj, (list, tuple)):
         return [to_plain(x) for x in obj]
     return obj
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Point_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.Point_"):
+    x: types.float64
+    y: types.float64
+    z: types.float64
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Quaternion_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.Quaternion_"):
+    x: types.float64
+    y: types.float64
+    z: types.float64
+    w: types.float64
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Vector3_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.Vector3_"):
+    x: types.float64
+    y: types.float64
+    z: types.float64
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Pose_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.Pose_"):
+    position: Point_
+    orientation: Quaternion_
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Twist_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.Twist_"):
+    linear: Vector3_
+    angular: Vector3_
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class PoseWithCovariance_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.PoseWithCovariance_"):
+    pose: Pose_
+    covariance: types.array[types.float64, 36]
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class TwistWithCovariance_(idl.IdlStruct, typename="geometry_msgs.msg.dds_.TwistWithCovariance_"):
+    twist: Twist_
+    covariance: types.array[types.float64, 36]
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class Odometry_(idl.IdlStruct, typename="nav_msgs.msg.dds_.Odometry_"):
+    header: Header_
+    child_frame_id: str
+    pose: PoseWithCovariance_
+    twist: TwistWithCovariance_

@@ -13,19 +13,24 @@ pub enum LogFormat {
     Json,
 }
 
-/// Default filter: our crates at info; the DDS stack only on errors (RustDDS warns about every
-/// unusable multicast join on loopback-only setups, which is expected there).
-pub const DEFAULT_FILTER: &str =
-    "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=error,iceoryx2=warn";
+/// Directives that keep the DDS stack to its errors (RustDDS warns about every unusable multicast
+/// join and unconfirmed loopback route on loopback-only setups, which is expected there).
+pub const DDS_QUIET: &str =
+    "rustdds=error,rustdds::network::udp_listener=off,ros2_client=error,iceoryx2=warn";
+
+/// Default filter: our crates at info, the DDS stack quiet.
+pub const DEFAULT_FILTER: &str = "info";
 
 /// Installs the global subscriber. `filter` is an `EnvFilter` directive (e.g. `debug` or
-/// `info,rpl_bridge=trace`); `RUST_LOG` is used when it is `None`. Calling it twice is harmless.
+/// `info,rpl_bridge=trace`); the DDS stack stays quiet unless the filter names `rustdds` or
+/// `ros2_client` itself. `RUST_LOG` is used when it is `None`. Calling it twice is harmless.
 pub fn init(format: LogFormat, filter: Option<&str>) {
-    let filter = match filter {
-        Some(f) => EnvFilter::new(f),
-        None => {
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(DEFAULT_FILTER))
-        }
+    let env = std::env::var("RUST_LOG").ok().filter(|f| !f.trim().is_empty());
+    let f = filter.map(str::to_string).or(env).unwrap_or_else(|| DEFAULT_FILTER.to_string());
+    let filter = if f.contains("rustdds") || f.contains("ros2_client") {
+        EnvFilter::new(f)
+    } else {
+        EnvFilter::new(format!("{f},{DDS_QUIET}"))
     };
     let registry = tracing_subscriber::registry().with(filter);
     let result = match format {

@@ -91,6 +91,7 @@ pub struct World {
     base_body: usize,
     base_qpos: usize,
     base_dof: usize,
+    gravity: [f64; 3],
     hands: Vec<usize>,
     hand_force_z: f64,
     initial_qpos: Vec<f64>,
@@ -228,6 +229,7 @@ impl World {
             initial_qpos[model.jnt_qposadr()[j] as usize] = *q;
         }
 
+        let gravity = model.opt().gravity;
         let nominal = Box::new(model.clone());
         let mut world = World {
             data: MjData::new(Box::new(model)),
@@ -237,6 +239,7 @@ impl World {
             base_body,
             base_qpos,
             base_dof,
+            gravity,
             hands,
             hand_force_z: 0.0,
             initial_qpos,
@@ -252,14 +255,18 @@ impl World {
 
     /// Starts an episode: the robot at its initial state with `sample` applied.
     pub fn reset(&mut self, sample: EpisodeSample) {
-        if sample != self.sample {
+        let new_model = sample != self.sample;
+        if new_model {
             // Randomize a copy of the pristine model; the previous episode's model is dropped.
             let mut m = self.nominal.clone();
             apply_sample(&mut m, &sample, self.base_body);
             drop(self.data.swap_model(m));
         }
         self.data.reset();
-        self.data.set_const();
+        if new_model {
+            // Derived constants (subtree masses, inverse weights) follow the new masses.
+            self.data.set_const();
+        }
         self.data.qpos_mut().copy_from_slice(&self.initial_qpos);
         self.data.qvel_mut().fill(0.0);
         self.data.forward();
@@ -338,9 +345,7 @@ impl World {
 
     /// Writes the robot's state into `out` (motors, pelvis IMU, tick, mode_machine) with its CRC.
     /// Motor slots beyond the configured motors are zero.
-    pub fn fill_lowstate(&mut self, out: &mut LowState, mode_machine: u8) {
-        // Accelerations of the body frames (cacc) for the accelerometer.
-        self.data.rne_post_constraint();
+    pub fn fill_lowstate(&self, out: &mut LowState, mode_machine: u8) {
         let (qpos, qvel, qacc) = (self.data.qpos(), self.data.qvel(), self.data.qacc());
         for (i, slot) in out.motor_state.iter_mut().enumerate() {
             *slot = Default::default();
@@ -356,11 +361,15 @@ impl World {
         let quat = [qpos[b + 3], qpos[b + 4], qpos[b + 5], qpos[b + 6]];
         let d = self.base_dof;
         let gyro = [qvel[d + 3], qvel[d + 4], qvel[d + 5]];
-        let acc6 = self.data.object_acceleration(MjtObjBase::mjOBJ_BODY, self.base_body, true);
+        // Specific force at the pelvis origin, body frame: R^T (a - g), with a the acceleration of
+        // the free joint's origin over the last step (its qacc, world frame).
+        let g = self.gravity;
+        let a = [qacc[d] - g[0], qacc[d + 1] - g[1], qacc[d + 2] - g[2]];
+        let accel = imu::rotate_inverse(quat, a);
         let imu = &mut out.imu_state;
         imu.quaternion = quat.map(|x| x as f32);
         imu.gyroscope = gyro.map(|x| x as f32);
-        imu.accelerometer = [acc6[3], acc6[4], acc6[5]].map(|x| x as f32);
+        imu.accelerometer = accel.map(|x| x as f32);
         imu.rpy = imu::rpy(quat).map(|x| x as f32);
         imu.temperature = 0;
         out.mode_pr = 0;
