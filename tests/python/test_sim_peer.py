@@ -128,3 +128,62 @@ def test_two_runs_give_bit_identical_lowstate_streams():
     b = drive("ref_dec_loco_stand")[0]
     assert len(a) == len(b) > 1000
     assert a == b
+
+
+def test_garbage_on_lowcmd_never_crashes_the_sim():
+    """Frames that are not LowCmd at all (wrong sizes, random bytes under LowCmd's type name),
+    random fields with random CRCs, and non-finite values: the sim keeps running in real time,
+    counts each as undecodable or rejected, and accepts the good frames among them."""
+    import random
+
+    import cyclonedds.idl as idl
+    import cyclonedds.idl.annotations as annotate
+    import cyclonedds.idl.types as types
+    from dataclasses import dataclass
+
+    @dataclass
+    @annotate.final
+    class Junk(idl.IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):
+        data: types.sequence[types.uint8]
+
+    domain = next(_domains)
+    log = tempfile.TemporaryFile(mode="w+")
+    sim = subprocess.Popen(
+        [str(bin_dir() / "rpl-sim"), "--config", str(CONFIG), "--domain-id", str(domain), "--network", "loopback",
+         "--set", "sim.mode=realtime", "--set", "sim.duration=3.0", "--log-format", "json", "--log", "info"],
+        stdout=subprocess.DEVNULL, stderr=log, text=True)
+    try:
+        dp = DomainParticipant(domain)
+        junk_writer = DataWriter(dp, Topic(dp, "rt/lowcmd", Junk))
+        writer = DataWriter(dp, Topic(dp, "rt/lowcmd", LowCmd_))
+        end = time.monotonic() + 15
+        while not writer.get_matched_subscriptions() and time.monotonic() < end:
+            time.sleep(0.02)
+        rng = random.Random(3)
+        sent = {"junk": 0, "bad_crc": 0, "nan": 0, "good": 0}
+        for i in range(60):
+            junk_writer.write(Junk(data=[rng.randrange(256) for _ in range(rng.choice([0, 1, 7, 300, 999]))]))
+            sent["junk"] += 1
+            m = lowcmd([rng.uniform(-3, 3) for _ in range(29)])
+            m.crc = rng.randrange(2**32)
+            writer.write(m)
+            sent["bad_crc"] += 1
+            m = lowcmd([0.0] * 29)
+            m.motor_cmd[rng.randrange(35)].tau = rng.choice([math.nan, math.inf, -math.inf])
+            m.crc = CRC().Crc(m)
+            writer.write(m)
+            sent["nan"] += 1
+            writer.write(lowcmd([0.0] * 29))
+            sent["good"] += 1
+            time.sleep(0.02)
+        assert sim.wait(30) == 0, "the sim must survive and finish its run"
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+            sim.wait()
+    log.seek(0)
+    summary = [json.loads(l) for l in log.read().splitlines() if l.startswith("{") and "sim stopped" in l][0]
+    assert summary["rejected_non_finite"] == sent["nan"]
+    assert summary["rejected_crc"] >= sent["bad_crc"]  # plus any junk that happened to decode
+    assert summary["accepted"] == sent["good"]
+    assert summary["undecodable"] + summary["rejected_crc"] == sent["junk"] + sent["bad_crc"]
