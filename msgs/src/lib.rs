@@ -26,6 +26,7 @@
 //! ```
 
 pub mod builtin_interfaces;
+pub mod convert;
 pub mod geometry_msgs;
 pub mod nav_msgs;
 pub mod rosgraph_msgs;
