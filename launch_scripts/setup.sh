@@ -23,6 +23,14 @@ export MUJOCO_DYNAMIC_LINK_DIR="$RPL_CACHE/mujoco-$MUJOCO_VERSION/lib"
 
 rpl_log() { printf '\033[1m[rpl]\033[0m %s\n' "$*" >&2; }
 
+# The third-party assets (models, policies, references) the sim, the policies and the tests need.
+rpl_check_assets() {
+  if [ ! -f "$RPL_ASSETS/README.md" ]; then
+    rpl_log "assets not found at RPL_ASSETS=$RPL_ASSETS: set RPL_ASSETS to the assets folder (README: Assets)"
+    return 1
+  fi
+}
+
 # Rust toolchain with the components CI uses.
 rpl_setup_rust() {
   if ! command -v cargo >/dev/null 2>&1; then
