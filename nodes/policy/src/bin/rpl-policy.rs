@@ -1,0 +1,2 @@
+//! `rpl-policy`: the policy node (in progress).
+fn main() {}

@@ -1,0 +1,221 @@
+//! Inference with tract-onnx: the model is loaded, checked against the policy's inputs (names,
+//! shapes), typed with fixed shapes and optimized once; each step writes the inputs into
+//! tensors it keeps and runs one kept plan state.
+
+use std::path::Path;
+
+use tract_onnx::{prelude::*, tract_hir::infer::Factoid};
+
+use crate::PolicyError;
+
+/// A loaded, optimized ONNX model.
+pub struct Engine {
+    path: String,
+    inputs: Vec<(String, Vec<usize>)>,
+    outputs: Vec<String>,
+    state: Option<TypedSimpleState>,
+    /// Input tensors in model order, written in place each step.
+    tensors: Vec<Arc<Tensor>>,
+    /// For each bound input (caller order), its model input index.
+    input_map: Vec<usize>,
+    /// For each bound output (caller order), its model output index.
+    output_map: Vec<usize>,
+}
+
+fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
+    PolicyError::Model(format!("{path}: {e}"))
+}
+
+impl Engine {
+    /// Loads `path` and optimizes it with every input fixed to its declared f32 shape. An input
+    /// without a concrete declared shape takes the one in `shapes` (by name).
+    pub fn load(path: &Path, shapes: &[(&str, &[usize])]) -> Result<Engine, PolicyError> {
+        let p = path.display().to_string();
+        let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| model_err(&p, e))?;
+        let mut inputs = Vec::new();
+        for (ix, outlet) in
+            model.input_outlets().map_err(|e| model_err(&p, e))?.to_vec().iter().enumerate()
+        {
+            let name = model.node(outlet.node).name.clone();
+            let fact = model.input_fact(ix).map_err(|e| model_err(&p, e))?;
+            if let Some(dt) = fact.datum_type.concretize()
+                && dt != f32::datum_type()
+            {
+                return Err(PolicyError::Model(format!("{p}: input `{name}` is {dt:?}, not f32")));
+            }
+            let declared = fact.shape.as_concrete_finite().ok().flatten().map(|s| s.to_vec());
+            let wanted = shapes.iter().find(|(n, _)| *n == name).map(|(_, s)| s.to_vec());
+            let shape = match (declared, wanted) {
+                (Some(d), Some(w)) if d != w => {
+                    return Err(PolicyError::Model(format!(
+                        "{p}: input `{name}` has shape {d:?}, the policy expects {w:?}"
+                    )));
+                }
+                (Some(d), _) => d,
+                (None, Some(w)) => w,
+                (None, None) => {
+                    return Err(PolicyError::Model(format!(
+                        "{p}: input `{name}` has no fixed shape"
+                    )));
+                }
+            };
+            model
+                .set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape.clone()))
+                .map_err(|e| model_err(&p, e))?;
+            inputs.push((name, shape));
+        }
+        let outputs = model
+            .output_outlets()
+            .map_err(|e| model_err(&p, e))?
+            .iter()
+            .map(|o| {
+                model
+                    .outlet_label(*o)
+                    .map(str::to_string)
+                    .unwrap_or_else(|| model.node(o.node).name.clone())
+            })
+            .collect();
+        let plan = model
+            .into_typed()
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| model_err(&p, e))?;
+        let tensors = inputs
+            .iter()
+            .map(|(_, s)| Tensor::zero::<f32>(s).map(Arc::new))
+            .collect::<TractResult<Vec<_>>>()
+            .map_err(|e| model_err(&p, e))?;
+        let state = Some(plan.spawn().map_err(|e| model_err(&p, e))?);
+        Ok(Engine {
+            path: p,
+            inputs,
+            outputs,
+            state,
+            tensors,
+            input_map: Vec::new(),
+            output_map: Vec::new(),
+        })
+    }
+
+    /// The model's inputs: name and shape.
+    pub fn inputs(&self) -> &[(String, Vec<usize>)] {
+        &self.inputs
+    }
+
+    /// The model's output names.
+    pub fn outputs(&self) -> &[String] {
+        &self.outputs
+    }
+
+    /// Fixes the order in which [`Engine::run`] takes inputs and returns outputs. Every model
+    /// input must be named exactly once; returns one zeroed buffer per output, sized by a trial
+    /// run on zeros.
+    pub fn bind(
+        &mut self,
+        inputs: &[&str],
+        outputs: &[String],
+    ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let mut input_map = Vec::new();
+        for name in inputs {
+            let ix = self.inputs.iter().position(|(n, _)| n == name).ok_or_else(|| {
+                PolicyError::Model(format!(
+                    "{}: the model has no input `{name}` (it has {:?})",
+                    self.path,
+                    self.inputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
+                ))
+            })?;
+            input_map.push(ix);
+        }
+        if let Some((missing, _)) = self
+            .inputs
+            .iter()
+            .enumerate()
+            .find(|(i, _)| !input_map.contains(i))
+            .map(|(i, x)| (x, i))
+        {
+            return Err(PolicyError::Model(format!(
+                "{}: model input `{}` is not fed by the policy",
+                self.path, missing.0
+            )));
+        }
+        let mut output_map = Vec::new();
+        for name in outputs {
+            output_map.push(self.outputs.iter().position(|n| n == name).ok_or_else(|| {
+                PolicyError::Model(format!(
+                    "{}: the model has no output `{name}` (it has {:?})",
+                    self.path, self.outputs
+                ))
+            })?);
+        }
+        self.input_map = input_map;
+        self.output_map = output_map;
+        let zeros: Vec<Vec<f32>> =
+            self.input_map.iter().map(|&i| vec![0.0; self.inputs[i].1.iter().product()]).collect();
+        let slices: Vec<&[f32]> = zeros.iter().map(Vec::as_slice).collect();
+        let mut out: Vec<Vec<f32>> = vec![Vec::new(); outputs.len()];
+        self.run_sizing(&slices, &mut out)?;
+        for o in &mut out {
+            o.fill(0.0);
+        }
+        Ok(out)
+    }
+
+    fn run_sizing(
+        &mut self,
+        inputs: &[&[f32]],
+        outputs: &mut [Vec<f32>],
+    ) -> Result<(), PolicyError> {
+        let result = self.execute(inputs)?;
+        for (k, &o) in self.output_map.iter().enumerate() {
+            let s = result[o]
+                .try_as_plain_ram()
+                .and_then(|r| r.as_slice::<f32>())
+                .map_err(|e| model_err(&self.path, e))?;
+            outputs[k].clear();
+            outputs[k].extend_from_slice(s);
+        }
+        Ok(())
+    }
+
+    fn execute(&mut self, inputs: &[&[f32]]) -> Result<TVec<TValue>, PolicyError> {
+        for (k, &ix) in self.input_map.iter().enumerate() {
+            let t = Arc::get_mut(&mut self.tensors[ix]).ok_or_else(|| {
+                PolicyError::Model(format!("{}: input tensor still in use", self.path))
+            })?;
+            let mut ram = t.try_as_plain_ram_mut().map_err(|e| model_err(&self.path, e))?;
+            let dst = ram.as_slice_mut::<f32>().map_err(|e| model_err(&self.path, e))?;
+            if dst.len() != inputs[k].len() {
+                return Err(PolicyError::BadInput(format!(
+                    "input `{}` needs {} values, got {}",
+                    self.inputs[ix].0,
+                    dst.len(),
+                    inputs[k].len()
+                )));
+            }
+            dst.copy_from_slice(inputs[k]);
+        }
+        let values: TVec<TValue> = self.tensors.iter().map(|t| t.clone().into_tvalue()).collect();
+        let state =
+            self.state.as_mut().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
+        state.run(values).map_err(|e| model_err(&self.path, e))
+    }
+
+    /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order).
+    pub fn run(&mut self, inputs: &[&[f32]], outputs: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        let result = self.execute(inputs)?;
+        for (k, &o) in self.output_map.iter().enumerate() {
+            let s = result[o]
+                .try_as_plain_ram()
+                .and_then(|r| r.as_slice::<f32>())
+                .map_err(|e| model_err(&self.path, e))?;
+            if s.len() != outputs[k].len() {
+                return Err(PolicyError::Model(format!(
+                    "{}: output {} changed size",
+                    self.path, self.outputs[o]
+                )));
+            }
+            outputs[k].copy_from_slice(s);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,193 @@
+//! Observation building: terms -> frame -> history -> the f32 tensor an ONNX input takes.
+//! Buffers are sized at construction; a step writes into them without allocating.
+
+use rpl_msgs::rpl_msgs::{LocomotionCommand, RobotState};
+
+use crate::spec::{History, HistoryFill, HistoryOrder, PolicySpec, Source, Term};
+
+/// Everything a policy step reads.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    /// The robot's state.
+    pub state: &'a RobotState,
+    /// The locomotion command in force.
+    pub command: &'a LocomotionCommand,
+    /// Absolute upper-body reference targets by motor index (all 29; defaults where nothing is
+    /// commanded).
+    pub upper_ref: &'a [f32; 29],
+}
+
+#[derive(Debug, Clone)]
+struct TermPlan {
+    source: Source,
+    scale: Vec<f64>,
+    clip: Option<f64>,
+}
+
+/// Builds one observation input.
+#[derive(Debug, Clone)]
+pub struct ObservationBuilder {
+    terms: Vec<TermPlan>,
+    frame_len: usize,
+    history: History,
+    /// Ring of frames, `history.length * frame_len`.
+    ring: Vec<f32>,
+    /// Index of the slot the next frame goes into.
+    next: usize,
+    /// Frames written since reset.
+    written: usize,
+    /// The assembled tensor.
+    tensor: Vec<f32>,
+    /// Scratch for the newest frame.
+    frame: Vec<f32>,
+    observed: Vec<usize>,
+    upper: Vec<usize>,
+    default_pos: Vec<f64>,
+}
+
+/// Shared per-step values the terms read besides the input.
+#[derive(Debug, Clone, Copy)]
+pub struct StepContext<'a> {
+    /// The previous raw action after its clip.
+    pub last_action: &'a [f32],
+    /// Gait phase in [0, 1).
+    pub phase: f64,
+}
+
+impl ObservationBuilder {
+    /// A builder for the (already ordered) `terms` of `spec`.
+    pub fn new(spec: &PolicySpec, terms: &[Term], history: &History) -> ObservationBuilder {
+        let plans: Vec<TermPlan> = terms
+            .iter()
+            .map(|t| {
+                let dim = t.source.dim(spec);
+                TermPlan {
+                    source: t.source,
+                    scale: (0..dim).map(|i| t.scale.get(i)).collect(),
+                    clip: t.clip,
+                }
+            })
+            .collect();
+        let frame_len = spec.frame_len(terms);
+        ObservationBuilder {
+            terms: plans,
+            frame_len,
+            history: history.clone(),
+            ring: vec![0.0; frame_len * history.length],
+            next: 0,
+            written: 0,
+            tensor: vec![0.0; frame_len * history.length],
+            frame: vec![0.0; frame_len],
+            observed: spec.observed_joints.clone(),
+            upper: spec.upper_body_joints.clone(),
+            default_pos: spec.default_pos.clone(),
+        }
+    }
+
+    /// Forgets the history (new episode).
+    pub fn reset(&mut self) {
+        self.ring.fill(0.0);
+        self.tensor.fill(0.0);
+        self.next = 0;
+        self.written = 0;
+    }
+
+    /// The tensor of the last build.
+    pub fn tensor(&self) -> &[f32] {
+        &self.tensor
+    }
+
+    /// Values per frame.
+    pub fn frame_len(&self) -> usize {
+        self.frame_len
+    }
+
+    /// Builds this step's frame, pushes it into the history and assembles the tensor.
+    pub fn build(&mut self, input: &StepInput, ctx: &StepContext) -> &[f32] {
+        let n = self.frame_len;
+        let len = self.history.length;
+        let mut frame = std::mem::take(&mut self.frame);
+        self.write_frame(input, ctx, &mut frame);
+        if self.written == 0 && self.history.fill == HistoryFill::FirstFrame {
+            for slot in self.ring.chunks_exact_mut(n) {
+                slot.copy_from_slice(&frame);
+            }
+        } else {
+            self.ring[self.next * n..(self.next + 1) * n].copy_from_slice(&frame);
+        }
+        self.frame = frame;
+        self.written += 1;
+        self.next = (self.next + 1) % len;
+        // Slot `next` now holds the oldest frame.
+        for i in 0..len {
+            let slot = match self.history.order {
+                HistoryOrder::OldestFirst => (self.next + i) % len,
+                HistoryOrder::NewestFirst => (self.next + len - 1 - i) % len,
+            };
+            self.tensor[i * n..(i + 1) * n].copy_from_slice(&self.ring[slot * n..(slot + 1) * n]);
+        }
+        &self.tensor
+    }
+
+    fn write_frame(&self, input: &StepInput, ctx: &StepContext, out: &mut [f32]) {
+        let s = input.state;
+        let c = input.command;
+        let mut at = 0;
+        for t in &self.terms {
+            let mut put = |i: usize, v: f64| {
+                let mut x = v * t.scale[i];
+                if let Some(clip) = t.clip {
+                    x = x.clamp(-clip, clip);
+                }
+                out[at + i] = x as f32;
+            };
+            match t.source {
+                Source::LastAction => {
+                    for (i, a) in ctx.last_action.iter().enumerate() {
+                        put(i, f64::from(*a));
+                    }
+                }
+                Source::BaseAngVel => {
+                    for i in 0..3 {
+                        put(i, f64::from(s.gyroscope[i]));
+                    }
+                }
+                Source::ProjectedGravity => {
+                    for i in 0..3 {
+                        put(i, f64::from(s.projected_gravity[i]));
+                    }
+                }
+                Source::CommandLinVel => {
+                    put(0, f64::from(c.vx));
+                    put(1, f64::from(c.vy));
+                }
+                Source::CommandAngVel => put(0, f64::from(c.yaw_rate)),
+                Source::CommandStand => put(0, f64::from(c.mode)),
+                Source::CommandBaseHeight => put(0, f64::from(c.base_height)),
+                Source::CommandWaistDofs => {
+                    put(0, f64::from(c.waist_yaw));
+                    put(1, f64::from(c.waist_roll));
+                    put(2, f64::from(c.waist_pitch));
+                }
+                Source::DofPos => {
+                    for (i, &m) in self.observed.iter().enumerate() {
+                        put(i, f64::from(s.q[m]) - self.default_pos[m]);
+                    }
+                }
+                Source::DofVel => {
+                    for (i, &m) in self.observed.iter().enumerate() {
+                        put(i, f64::from(s.dq[m]));
+                    }
+                }
+                Source::RefUpperDofPos => {
+                    for (i, &m) in self.upper.iter().enumerate() {
+                        put(i, f64::from(input.upper_ref[m]));
+                    }
+                }
+                Source::SinPhase => put(0, (std::f64::consts::TAU * ctx.phase).sin()),
+                Source::CosPhase => put(0, (std::f64::consts::TAU * ctx.phase).cos()),
+            }
+            at += t.scale.len();
+        }
+    }
+}

@@ -1,0 +1,229 @@
+//! A policy: observation builders, recurrent state, the inference engine and the action
+//! mapping, stepped once per control period. Inputs and outputs are checked: a non-finite value
+//! never reaches the model's outputs consumers.
+
+use rpl_msgs::rpl_msgs::DepthObservation;
+
+use crate::{
+    PolicyError,
+    action::{ActionMapper, Target},
+    engine::Engine,
+    obs::{ObservationBuilder, StepContext, StepInput},
+    spec::{InputSpec, PolicySpec},
+};
+
+enum Feed {
+    Observation(Box<ObservationBuilder>),
+    Recurrent { state: Vec<f32>, output: usize },
+    Depth(Vec<f32>),
+    Dfsv(Vec<f32>),
+}
+
+/// A loaded policy.
+pub struct Policy {
+    spec: PolicySpec,
+    engine: Engine,
+    feeds: Vec<Feed>,
+    /// Output buffers: 0 = action, then one per recurrent input.
+    outputs: Vec<Vec<f32>>,
+    mapper: ActionMapper,
+    step: u64,
+}
+
+impl Policy {
+    /// Builds the policy around a loaded engine whose inputs and outputs match `spec`.
+    pub fn new(spec: PolicySpec, mut engine: Engine) -> Result<Policy, PolicyError> {
+        let mut output_names = vec![spec.action.output.clone()];
+        let mut feeds = Vec::new();
+        for input in &spec.inputs {
+            let numel: usize = input.shape().iter().product();
+            feeds.push(match input {
+                InputSpec::Observation { terms, order, history, .. } => {
+                    let terms = PolicySpec::ordered_terms(terms, *order);
+                    Feed::Observation(Box::new(ObservationBuilder::new(&spec, &terms, history)))
+                }
+                InputSpec::Recurrent { from_output, .. } => {
+                    output_names.push(from_output.clone());
+                    Feed::Recurrent { state: vec![0.0; numel], output: output_names.len() - 1 }
+                }
+                InputSpec::Depth { .. } => Feed::Depth(vec![0.0; numel]),
+                InputSpec::Dfsv { .. } => Feed::Dfsv(vec![0.0; numel]),
+            });
+        }
+        let input_names: Vec<&str> = spec.inputs.iter().map(InputSpec::name).collect();
+        let outputs = engine.bind(&input_names, &output_names)?;
+        let action_len = outputs[0].len();
+        if action_len != spec.action.joints.len() {
+            return Err(PolicyError::Model(format!(
+                "output `{}` has {action_len} values but action.joints lists {}",
+                spec.action.output,
+                spec.action.joints.len()
+            )));
+        }
+        for (k, f) in feeds.iter().enumerate() {
+            if let Feed::Recurrent { state, output } = f
+                && outputs[*output].len() != state.len()
+            {
+                return Err(PolicyError::Model(format!(
+                    "recurrent input `{}` has {} values but its output `{}` has {}",
+                    spec.inputs[k].name(),
+                    state.len(),
+                    output_names[*output],
+                    outputs[*output].len()
+                )));
+            }
+        }
+        let mapper = ActionMapper::new(&spec);
+        Ok(Policy { spec, engine, feeds, outputs, mapper, step: 0 })
+    }
+
+    /// The description.
+    pub fn spec(&self) -> &PolicySpec {
+        &self.spec
+    }
+
+    /// Starts an episode: empty histories, zero recurrent state, zero last action.
+    pub fn reset(&mut self) {
+        for f in &mut self.feeds {
+            match f {
+                Feed::Observation(b) => b.reset(),
+                Feed::Recurrent { state, .. } => state.fill(0.0),
+                Feed::Depth(d) | Feed::Dfsv(d) => d.fill(0.0),
+            }
+        }
+        self.mapper.reset();
+        self.step = 0;
+    }
+
+    /// Policy steps taken in this episode.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Gait phase of the next step, in [0, 1).
+    pub fn phase(&self, stand: u8) -> f64 {
+        match &self.spec.phase {
+            None => 0.0,
+            Some(p) => {
+                let mut t = p.time_offset + self.step as f64 * self.spec.timing.control_dt;
+                if p.gated_by_stand {
+                    t *= f64::from(stand);
+                }
+                (t % p.period) / p.period
+            }
+        }
+    }
+
+    /// The observation tensors of the last step, in input order (observation inputs only).
+    pub fn last_observation(&self, input: usize) -> Option<&[f32]> {
+        match self.feeds.get(input)? {
+            Feed::Observation(b) => Some(b.tensor()),
+            _ => None,
+        }
+    }
+
+    /// One control step: observations from `input` (and `depth` for perceptive models), inference,
+    /// targets. Refuses non-finite inputs and outputs without changing any state.
+    pub fn step(
+        &mut self,
+        input: &StepInput,
+        depth: Option<&DepthObservation>,
+    ) -> Result<&[Target], PolicyError> {
+        check_input(input, &self.spec)?;
+        let phase = self.phase(input.command.mode);
+        // Build into the feeds (histories advance only if the step succeeds: snapshot cheap
+        // state first).
+        let last_action = self.mapper.last_action().to_vec();
+        let ctx = StepContext { last_action: &last_action, phase };
+        for (k, f) in self.feeds.iter_mut().enumerate() {
+            match f {
+                Feed::Observation(b) => {
+                    b.build(input, &ctx);
+                }
+                Feed::Depth(buf) | Feed::Dfsv(buf) => {
+                    let name = self.spec.inputs[k].name();
+                    let d = depth.ok_or_else(|| PolicyError::MissingInput(name.to_string()))?;
+                    let src: &[f32] = if matches!(self.spec.inputs[k], InputSpec::Depth { .. }) {
+                        &d.data
+                    } else {
+                        &d.dfsv_scales
+                    };
+                    if src.len() != buf.len() {
+                        return Err(PolicyError::BadInput(format!(
+                            "`{name}` needs {} values, the depth observation has {}",
+                            buf.len(),
+                            src.len()
+                        )));
+                    }
+                    if let Some(i) = src.iter().position(|v| !v.is_finite()) {
+                        return Err(PolicyError::NonFinite(format!("{name}[{i}]")));
+                    }
+                    buf.copy_from_slice(src);
+                }
+                Feed::Recurrent { .. } => {}
+            }
+        }
+        let slices: Vec<&[f32]> = self
+            .feeds
+            .iter()
+            .map(|f| match f {
+                Feed::Observation(b) => b.tensor(),
+                Feed::Recurrent { state, .. } => state.as_slice(),
+                Feed::Depth(d) | Feed::Dfsv(d) => d.as_slice(),
+            })
+            .collect();
+        self.engine.run(&slices, &mut self.outputs)?;
+        for (o, buf) in self.outputs.iter().enumerate() {
+            if let Some(i) = buf.iter().position(|v| !v.is_finite()) {
+                return Err(PolicyError::NonFinite(format!("model output {o} element {i}")));
+            }
+        }
+        for f in &mut self.feeds {
+            if let Feed::Recurrent { state, output } = f {
+                state.copy_from_slice(&self.outputs[*output]);
+            }
+        }
+        self.step += 1;
+        Ok(self.mapper.map(&self.outputs[0], input.upper_ref))
+    }
+
+    /// The raw action of the last step (before its clip).
+    pub fn raw_action(&self) -> &[f32] {
+        &self.outputs[0]
+    }
+
+    /// The clipped action of the last step.
+    pub fn action(&self) -> &[f32] {
+        self.mapper.last_action()
+    }
+}
+
+fn check_input(input: &StepInput, spec: &PolicySpec) -> Result<(), PolicyError> {
+    let s = input.state;
+    let bad = |field: &str, i: usize| Err(PolicyError::NonFinite(format!("{field}[{i}]")));
+    for &m in &spec.observed_joints {
+        if !s.q[m].is_finite() {
+            return bad("state.q", m);
+        }
+        if !s.dq[m].is_finite() {
+            return bad("state.dq", m);
+        }
+    }
+    for (name, v) in [
+        ("state.gyroscope", &s.gyroscope[..]),
+        ("state.projected_gravity", &s.projected_gravity[..]),
+    ] {
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return bad(name, i);
+        }
+    }
+    let c = input.command;
+    let fields = [c.vx, c.vy, c.yaw_rate, c.base_height, c.waist_yaw, c.waist_roll, c.waist_pitch];
+    if let Some(i) = fields.iter().position(|x| !x.is_finite()) {
+        return bad("command", i);
+    }
+    if let Some(i) = input.upper_ref.iter().position(|x| !x.is_finite()) {
+        return bad("upper_ref", i);
+    }
+    Ok(())
+}

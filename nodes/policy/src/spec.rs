@@ -1,0 +1,489 @@
+//! The declarative policy description (`policy:` section of a policy config): what each ONNX
+//! input holds, how the action becomes joint targets, and the PD gains. A new policy is a new
+//! file of this shape, not new code.
+
+use rpl_runtime::config::{KeyError, Validate};
+use serde::Deserialize;
+
+/// A scale or clip: one number for every element, or one per element.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PerElement {
+    /// The same for all elements.
+    All(f64),
+    /// One per element.
+    Each(Vec<f64>),
+}
+
+impl PerElement {
+    /// The value for element `i`.
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            PerElement::All(v) => *v,
+            PerElement::Each(v) => v.get(i).copied().unwrap_or(f64::NAN),
+        }
+    }
+
+    fn check(&self, key: &str, dim: usize) -> Result<(), KeyError> {
+        match self {
+            PerElement::Each(v) if v.len() != dim => {
+                Err(KeyError::new(key, format!("has {} values for {dim} elements", v.len())))
+            }
+            PerElement::Each(v) if v.iter().any(|x| !x.is_finite()) => {
+                Err(KeyError::new(key, "must be finite"))
+            }
+            PerElement::All(x) if !x.is_finite() => Err(KeyError::new(key, "must be finite")),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn one() -> PerElement {
+    PerElement::All(1.0)
+}
+
+/// Where an observation term's values come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The previous raw action after its clip (zeros before the first step).
+    LastAction,
+    /// Pelvis angular velocity, body frame (IMU gyro), 3.
+    BaseAngVel,
+    /// Gravity in the pelvis frame, 3.
+    ProjectedGravity,
+    /// Commanded vx, vy, 2.
+    CommandLinVel,
+    /// Commanded yaw rate, 1.
+    CommandAngVel,
+    /// Stance (0) or walk (1), 1.
+    CommandStand,
+    /// Commanded base height, 1.
+    CommandBaseHeight,
+    /// Commanded waist yaw, roll, pitch, 3.
+    CommandWaistDofs,
+    /// Joint positions minus the default pose, over `observed_joints`.
+    DofPos,
+    /// Joint velocities, over `observed_joints`.
+    DofVel,
+    /// Absolute upper-body reference targets, over `upper_body_joints`.
+    RefUpperDofPos,
+    /// sin(2 pi phase), 1.
+    SinPhase,
+    /// cos(2 pi phase), 1.
+    CosPhase,
+}
+
+/// One named term of an observation frame.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Term {
+    /// Name (the sort key when `order: sorted`).
+    pub name: String,
+    /// What it holds.
+    pub source: Source,
+    /// Multiplier, applied before the clip.
+    #[serde(default = "one")]
+    pub scale: PerElement,
+    /// Symmetric clip after scaling.
+    #[serde(default)]
+    pub clip: Option<f64>,
+}
+
+/// How terms are concatenated into a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TermOrder {
+    /// As listed.
+    #[default]
+    Listed,
+    /// ASCII-sorted by name (FALCON).
+    Sorted,
+}
+
+/// Frame history of an observation input.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct History {
+    /// Frames kept (1 = no history).
+    #[serde(default = "default_history")]
+    pub length: usize,
+    /// Frame order in the tensor.
+    #[serde(default)]
+    pub order: HistoryOrder,
+    /// What fills the history before enough frames exist.
+    #[serde(default)]
+    pub fill: HistoryFill,
+}
+
+fn default_history() -> usize {
+    1
+}
+
+impl Default for History {
+    fn default() -> Self {
+        History { length: 1, order: HistoryOrder::default(), fill: HistoryFill::default() }
+    }
+}
+
+/// Frame order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HistoryOrder {
+    /// Oldest frame first, newest last (FALCON).
+    #[default]
+    OldestFirst,
+    /// Newest first.
+    NewestFirst,
+}
+
+/// Initial history content.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HistoryFill {
+    /// Zeros (FALCON).
+    #[default]
+    Zeros,
+    /// Copies of the first frame.
+    FirstFrame,
+}
+
+/// One ONNX input and what feeds it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum InputSpec {
+    /// Proprioceptive observation frames.
+    Observation {
+        /// Input name in the model.
+        name: String,
+        /// Expected shape (checked against the model at load).
+        shape: Vec<usize>,
+        /// Terms of a frame.
+        terms: Vec<Term>,
+        /// Concatenation order.
+        #[serde(default)]
+        order: TermOrder,
+        /// Frame history.
+        #[serde(default)]
+        history: History,
+    },
+    /// Recurrent state fed back from an output of the previous step (zeros at episode start).
+    Recurrent {
+        /// Input name in the model.
+        name: String,
+        /// Expected shape.
+        shape: Vec<usize>,
+        /// The output that carries the next state.
+        from_output: String,
+    },
+    /// Stacked preprocessed depth images `[1, cameras, rows, cols]` from the DepthObservation.
+    Depth {
+        /// Input name in the model.
+        name: String,
+        /// Expected shape.
+        shape: Vec<usize>,
+    },
+    /// Per-camera DFSV scales `[1, cameras]` from the DepthObservation.
+    Dfsv {
+        /// Input name in the model.
+        name: String,
+        /// Expected shape.
+        shape: Vec<usize>,
+    },
+}
+
+impl InputSpec {
+    /// Input name in the model.
+    pub fn name(&self) -> &str {
+        match self {
+            InputSpec::Observation { name, .. }
+            | InputSpec::Recurrent { name, .. }
+            | InputSpec::Depth { name, .. }
+            | InputSpec::Dfsv { name, .. } => name,
+        }
+    }
+
+    /// Expected shape.
+    pub fn shape(&self) -> &[usize] {
+        match self {
+            InputSpec::Observation { shape, .. }
+            | InputSpec::Recurrent { shape, .. }
+            | InputSpec::Depth { shape, .. }
+            | InputSpec::Dfsv { shape, .. } => shape,
+        }
+    }
+}
+
+/// Joints whose targets come straight from the upper-body reference, not from the action.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Passthrough {
+    /// Motor indices (each must be in `upper_body_joints`).
+    pub joints: Vec<usize>,
+}
+
+/// How the action output becomes joint targets.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionSpec {
+    /// Output name of the action.
+    pub output: String,
+    /// Motor index of each action element.
+    pub joints: Vec<usize>,
+    /// Symmetric clip of the raw action (before it is stored as the last action).
+    #[serde(default)]
+    pub clip: Option<f64>,
+    /// target = scale * action + default (per element or all).
+    pub scale: PerElement,
+    /// Joints whose target also adds (reference - default): `target = scale a + reference`.
+    #[serde(default)]
+    pub residual_upper: Vec<usize>,
+    /// Extra targets from the upper-body reference.
+    #[serde(default)]
+    pub passthrough: Option<Passthrough>,
+    /// Clip targets to `joint_limits`.
+    #[serde(default = "yes")]
+    pub clip_to_limits: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// Per-joint tables over all 29 motors.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointTable {
+    /// Lower position limits (rad), motor order.
+    pub lower: Vec<f64>,
+    /// Upper position limits (rad), motor order.
+    pub upper: Vec<f64>,
+}
+
+/// When the policy acts, relative to the robot's state stream.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// Seconds between policy steps.
+    pub control_dt: f64,
+    /// Robot states (LowState ticks) per policy step.
+    pub decimation: u32,
+    /// The tick of the first policy step (e.g. 10 for unitree's deploy, which first acts after
+    /// one full control period).
+    #[serde(default)]
+    pub first_tick: u32,
+}
+
+/// Gait phase for `sin_phase` / `cos_phase`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseSpec {
+    /// Gait period (s).
+    pub period: f64,
+    /// Phase time of the first policy step (s); it then advances `control_dt` per step.
+    #[serde(default)]
+    pub time_offset: f64,
+    /// Multiply time by the stand/walk command (standing freezes the phase at 0).
+    #[serde(default)]
+    pub gated_by_stand: bool,
+}
+
+/// A whole policy.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySpec {
+    /// Name reported in JointTargets.source.
+    pub name: String,
+    /// ONNX file (may use `{assets}`).
+    pub model: String,
+    /// Timing.
+    pub timing: Timing,
+    /// Motors the observation's joint terms cover, in order.
+    pub observed_joints: Vec<usize>,
+    /// Upper-body motors (for `ref_upper_dof_pos`, residual and passthrough targets).
+    #[serde(default)]
+    pub upper_body_joints: Vec<usize>,
+    /// Default pose (rad), all 29 motors.
+    pub default_pos: Vec<f64>,
+    /// Joint limits, all 29 motors.
+    pub joint_limits: JointTable,
+    /// PD gains sent with the targets, all 29 motors.
+    pub kp: Vec<f64>,
+    /// PD damping sent with the targets, all 29 motors.
+    pub kd: Vec<f64>,
+    /// Gait phase, if a term uses it.
+    #[serde(default)]
+    pub phase: Option<PhaseSpec>,
+    /// The model's inputs, in any order.
+    pub inputs: Vec<InputSpec>,
+    /// Action mapping.
+    pub action: ActionSpec,
+}
+
+/// Motors the policies address (G1 29 DoF).
+pub const MOTORS: usize = 29;
+
+impl Source {
+    /// Number of values this source contributes.
+    pub fn dim(self, spec: &PolicySpec) -> usize {
+        match self {
+            Source::LastAction => spec.action.joints.len(),
+            Source::BaseAngVel | Source::ProjectedGravity | Source::CommandWaistDofs => 3,
+            Source::CommandLinVel => 2,
+            Source::CommandAngVel
+            | Source::CommandStand
+            | Source::CommandBaseHeight
+            | Source::SinPhase
+            | Source::CosPhase => 1,
+            Source::DofPos | Source::DofVel => spec.observed_joints.len(),
+            Source::RefUpperDofPos => spec.upper_body_joints.len(),
+        }
+    }
+}
+
+impl PolicySpec {
+    /// Terms of an observation input in frame order.
+    pub fn ordered_terms(terms: &[Term], order: TermOrder) -> Vec<Term> {
+        let mut t = terms.to_vec();
+        if order == TermOrder::Sorted {
+            t.sort_by(|a, b| a.name.as_bytes().cmp(b.name.as_bytes()));
+        }
+        t
+    }
+
+    /// Values per frame of an observation input.
+    pub fn frame_len(&self, terms: &[Term]) -> usize {
+        terms.iter().map(|t| t.source.dim(self)).sum()
+    }
+}
+
+fn motor_list(key: &str, v: &[usize]) -> Result<(), KeyError> {
+    for (i, m) in v.iter().enumerate() {
+        if *m >= MOTORS {
+            return Err(KeyError::new(
+                format!("{key}[{i}]"),
+                format!("motor {m} is not in 0..{MOTORS}"),
+            ));
+        }
+        if v[..i].contains(m) {
+            return Err(KeyError::new(format!("{key}[{i}]"), format!("motor {m} is listed twice")));
+        }
+    }
+    Ok(())
+}
+
+fn table(key: &str, v: &[f64]) -> Result<(), KeyError> {
+    if v.len() != MOTORS {
+        return Err(KeyError::new(key, format!("needs {MOTORS} values, has {}", v.len())));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(KeyError::new(format!("{key}[{i}]"), "must be finite"));
+    }
+    Ok(())
+}
+
+impl Validate for PolicySpec {
+    fn validate(&self) -> Result<(), KeyError> {
+        let t = &self.timing;
+        if !(t.control_dt.is_finite() && t.control_dt > 0.0) {
+            return Err(KeyError::new("timing.control_dt", "must be > 0"));
+        }
+        if t.decimation == 0 {
+            return Err(KeyError::new("timing.decimation", "must be >= 1"));
+        }
+        motor_list("observed_joints", &self.observed_joints)?;
+        motor_list("upper_body_joints", &self.upper_body_joints)?;
+        motor_list("action.joints", &self.action.joints)?;
+        table("default_pos", &self.default_pos)?;
+        table("joint_limits.lower", &self.joint_limits.lower)?;
+        table("joint_limits.upper", &self.joint_limits.upper)?;
+        table("kp", &self.kp)?;
+        table("kd", &self.kd)?;
+        for i in 0..MOTORS {
+            if self.joint_limits.lower[i] > self.joint_limits.upper[i] {
+                return Err(KeyError::new(
+                    format!("joint_limits.lower[{i}]"),
+                    "is above the upper limit",
+                ));
+            }
+            if self.kp[i] < 0.0 || self.kd[i] < 0.0 {
+                return Err(KeyError::new(format!("kp[{i}]"), "gains must not be negative"));
+            }
+        }
+        self.action.scale.check("action.scale", self.action.joints.len())?;
+        if self.action.clip.is_some_and(|c| c.is_nan() || c <= 0.0) {
+            return Err(KeyError::new("action.clip", "must be > 0"));
+        }
+        for (i, j) in self.action.residual_upper.iter().enumerate() {
+            if !self.upper_body_joints.contains(j) || !self.action.joints.contains(j) {
+                return Err(KeyError::new(
+                    format!("action.residual_upper[{i}]"),
+                    format!("motor {j} must be both an action joint and an upper-body joint"),
+                ));
+            }
+        }
+        if let Some(p) = &self.action.passthrough {
+            motor_list("action.passthrough.joints", &p.joints)?;
+            for (i, j) in p.joints.iter().enumerate() {
+                if !self.upper_body_joints.contains(j) || self.action.joints.contains(j) {
+                    return Err(KeyError::new(
+                        format!("action.passthrough.joints[{i}]"),
+                        format!(
+                            "motor {j} must be an upper-body joint that the action does not drive"
+                        ),
+                    ));
+                }
+            }
+        }
+        let mut observation_inputs = 0;
+        for (k, input) in self.inputs.iter().enumerate() {
+            let key = |s: &str| format!("inputs[{k}].{s}");
+            if self.inputs[..k].iter().any(|o| o.name() == input.name()) {
+                return Err(KeyError::new(
+                    key("name"),
+                    format!("`{}` is listed twice", input.name()),
+                ));
+            }
+            if let InputSpec::Observation { terms, order, history, shape, .. } = input {
+                observation_inputs += 1;
+                if terms.is_empty() {
+                    return Err(KeyError::new(key("terms"), "must not be empty"));
+                }
+                for (i, term) in terms.iter().enumerate() {
+                    let dim = term.source.dim(self);
+                    term.scale.check(&key(&format!("terms[{i}].scale")), dim)?;
+                    let phase = matches!(term.source, Source::SinPhase | Source::CosPhase);
+                    if phase && self.phase.is_none() {
+                        return Err(KeyError::new(
+                            key(&format!("terms[{i}].source")),
+                            "needs a `phase` section",
+                        ));
+                    }
+                    if term.clip.is_some_and(|c| c.is_nan() || c <= 0.0) {
+                        return Err(KeyError::new(key(&format!("terms[{i}].clip")), "must be > 0"));
+                    }
+                }
+                if history.length == 0 {
+                    return Err(KeyError::new(key("history.length"), "must be >= 1"));
+                }
+                let n = history.length * self.frame_len(&Self::ordered_terms(terms, *order));
+                let want: usize = shape.iter().product();
+                if n != want {
+                    return Err(KeyError::new(
+                        key("shape"),
+                        format!("{shape:?} holds {want} values but the terms x history make {n}"),
+                    ));
+                }
+            }
+        }
+        if observation_inputs == 0 {
+            return Err(KeyError::new("inputs", "needs at least one observation input"));
+        }
+        if let Some(p) = &self.phase
+            && !(p.period.is_finite() && p.period > 0.0)
+        {
+            return Err(KeyError::new("phase.period", "must be > 0"));
+        }
+        Ok(())
+    }
+}
