@@ -67,6 +67,19 @@ impl ActionMapper {
         &self.last_action
     }
 
+    /// Replaces the previous action.
+    pub fn set_last_action(&mut self, action: &[f32]) -> Result<(), crate::PolicyError> {
+        if action.len() != self.last_action.len() {
+            return Err(crate::PolicyError::BadInput(format!(
+                "last action needs {} values, got {}",
+                self.last_action.len(),
+                action.len()
+            )));
+        }
+        self.last_action.copy_from_slice(action);
+        Ok(())
+    }
+
     /// Forgets the previous action.
     pub fn reset(&mut self) {
         self.last_action.fill(0.0);

@@ -9,6 +9,7 @@ use crate::{
     action::{ActionMapper, Target},
     engine::Engine,
     obs::{ObservationBuilder, StepContext, StepInput},
+    spec::MAX_INPUTS,
     spec::{InputSpec, PolicySpec},
 };
 
@@ -133,8 +134,7 @@ impl Policy {
         let phase = self.phase(input.command.mode);
         // Build into the feeds (histories advance only if the step succeeds: snapshot cheap
         // state first).
-        let last_action = self.mapper.last_action().to_vec();
-        let ctx = StepContext { last_action: &last_action, phase };
+        let ctx = StepContext { last_action: self.mapper.last_action(), phase };
         for (k, f) in self.feeds.iter_mut().enumerate() {
             match f {
                 Feed::Observation(b) => {
@@ -163,16 +163,48 @@ impl Policy {
                 Feed::Recurrent { .. } => {}
             }
         }
-        let slices: Vec<&[f32]> = self
-            .feeds
-            .iter()
-            .map(|f| match f {
-                Feed::Observation(b) => b.tensor(),
+        self.infer(None)?;
+        Ok(self.mapper.map(&self.outputs[0], input.upper_ref))
+    }
+
+    /// Runs the model on given observation tensors (one per observation input, in input order)
+    /// instead of building them, carrying the recurrent state as [`Policy::step`] does; returns
+    /// the raw action. For offline evaluation on recorded observations.
+    pub fn infer_observations(&mut self, observations: &[&[f32]]) -> Result<&[f32], PolicyError> {
+        self.infer(Some(observations))?;
+        let upper = [0.0f32; 29];
+        self.mapper.map(&self.outputs[0], &upper);
+        Ok(&self.outputs[0])
+    }
+
+    /// Sets the previous action the next observation reports (e.g. to resume from a recorded
+    /// state). Its length must be the action's.
+    pub fn set_last_action(&mut self, action: &[f32]) -> Result<(), PolicyError> {
+        self.mapper.set_last_action(action)
+    }
+
+    fn infer(&mut self, external: Option<&[&[f32]]>) -> Result<(), PolicyError> {
+        let mut next_external = 0;
+        let mut slices: [&[f32]; MAX_INPUTS] = [&[]; MAX_INPUTS];
+        for (slot, f) in slices.iter_mut().zip(&self.feeds) {
+            *slot = match f {
+                Feed::Observation(b) => match external {
+                    Some(ext) => {
+                        let o = ext.get(next_external).copied().ok_or_else(|| {
+                            PolicyError::BadInput(
+                                "fewer observations than observation inputs".into(),
+                            )
+                        })?;
+                        next_external += 1;
+                        o
+                    }
+                    None => b.tensor(),
+                },
                 Feed::Recurrent { state, .. } => state.as_slice(),
                 Feed::Depth(d) | Feed::Dfsv(d) => d.as_slice(),
-            })
-            .collect();
-        self.engine.run(&slices, &mut self.outputs)?;
+            };
+        }
+        self.engine.run(&slices[..self.feeds.len()], &mut self.outputs)?;
         for (o, buf) in self.outputs.iter().enumerate() {
             if let Some(i) = buf.iter().position(|v| !v.is_finite()) {
                 return Err(PolicyError::NonFinite(format!("model output {o} element {i}")));
@@ -184,7 +216,7 @@ impl Policy {
             }
         }
         self.step += 1;
-        Ok(self.mapper.map(&self.outputs[0], input.upper_ref))
+        Ok(())
     }
 
     /// The raw action of the last step (before its clip).

@@ -323,6 +323,9 @@ pub struct PolicySpec {
 /// Motors the policies address (G1 29 DoF).
 pub const MOTORS: usize = 29;
 
+/// Most ONNX inputs a policy may have.
+pub const MAX_INPUTS: usize = 8;
+
 impl Source {
     /// Number of values this source contributes.
     pub fn dim(self, spec: &PolicySpec) -> usize {
@@ -434,6 +437,9 @@ impl Validate for PolicySpec {
                     ));
                 }
             }
+        }
+        if self.inputs.len() > MAX_INPUTS {
+            return Err(KeyError::new("inputs", format!("at most {MAX_INPUTS} inputs")));
         }
         let mut observation_inputs = 0;
         for (k, input) in self.inputs.iter().enumerate() {

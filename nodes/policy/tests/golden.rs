@@ -143,3 +143,109 @@ fn falcon_observations_and_actions_match_the_reference_at_every_step() {
         assert!(worst_target < 1e-4, "{case}: target off by {worst_target}");
     }
 }
+
+fn csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).expect("csv");
+    let mut lines = text.lines();
+    let header = lines.next().expect("header").split(',').map(str::to_string).collect();
+    let rows = lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The unitree LSTM, step by step over the whole 20 s runs:
+/// - its observation from the state in the log: the log records the deploy loop's observation,
+///   which holds the robot state the loop read (angular velocity, gravity, joint positions and
+///   velocities, previous action); rebuilding the observation from that state must give the
+///   logged one, which checks term order, scales, offsets, command scaling and the gait phase;
+/// - its observation from the sim's own state while the sim replays the logged actions: the log
+///   keeps actions to 8 significant digits, so the replay drifts from the logged run after a
+///   few seconds (open-loop walking amplifies the 1e-8 rounding); it must match for the first
+///   2.5 s;
+/// - its action from the logged observation, with the LSTM state carried over the whole run.
+/// (Closed through its own last action and LSTM state the network amplifies input rounding, so
+/// the closed loop is checked separately, by the trajectory.)
+#[test]
+fn unitree_lstm_observations_and_actions_match_the_reference_at_every_step() {
+    let dir = paths::assets_dir().join("reference/unitree_g1_12dof");
+    for (file, vx) in [
+        ("ref_policy_io_vx0.5_torchscript.csv", 0.5f32),
+        ("ref_policy_io_vx0.0_torchscript.csv", 0.0),
+    ] {
+        let (header, rows) = csv(&dir.join(file));
+        let obs0 = header.iter().position(|h| h == "obs0").expect("obs0");
+        let act0 = header.iter().position(|h| h == "act0").expect("act0");
+        let mut from_log = policy("unitree_g1_12dof_lstm.yaml");
+        let mut from_sim = policy("unitree_g1_12dof_lstm.yaml");
+        let mut model = policy("unitree_g1_12dof_lstm.yaml");
+        let mut w = world("unitree_g1_12dof.yaml");
+        let spec = from_log.spec().clone();
+        let cmd = LocomotionCommand { mode: 1, vx, ..LocomotionCommand::default() };
+        let upper = [0.0f32; 29];
+        let pd = |q: &[f64]| -> Vec<PdTarget> {
+            (0..12)
+                .map(|j| PdTarget {
+                    enabled: true,
+                    q: q[j],
+                    dq: 0.0,
+                    tau: 0.0,
+                    kp: spec.kp[j],
+                    kd: spec.kd[j],
+                })
+                .collect()
+        };
+        let diff = |o: &[f32], logged: &[f64]| -> f64 {
+            o.iter().zip(logged).map(|(a, b)| (f64::from(*a) - b).abs()).fold(0.0, f64::max)
+        };
+        // The deploy loop holds the default pose until its first step, at physics step 10.
+        let mut targets = pd(&spec.default_pos[..12]);
+        let mut previous = [0.0f32; 12];
+        let (mut worst_log, mut worst_sim, mut worst_act) = (0.0f64, 0.0f64, 0.0f64);
+        for (k, row) in rows.iter().enumerate() {
+            let logged = &row[obs0..obs0 + 47];
+            // 1. The state as logged.
+            let mut s = RobotState::default();
+            for i in 0..3 {
+                s.gyroscope[i] = (logged[i] / 0.25) as f32;
+                s.projected_gravity[i] = logged[3 + i] as f32;
+            }
+            for j in 0..12 {
+                s.q[j] = (logged[9 + j] + spec.default_pos[j]) as f32;
+                s.dq[j] = (logged[21 + j] / 0.05) as f32;
+                previous[j] = logged[33 + j] as f32;
+            }
+            from_log.set_last_action(&previous).expect("last action");
+            let input = rpl_policy::obs::StepInput { state: &s, command: &cmd, upper_ref: &upper };
+            from_log.step(&input, None).expect("step");
+            worst_log = worst_log.max(diff(from_log.last_observation(0).expect("obs"), logged));
+            // 2. The sim's state along the logged actions.
+            while w.steps() < row[0] as u64 {
+                w.step_targets(&targets);
+            }
+            let state = state_of(&mut w);
+            from_sim.set_last_action(&previous).expect("last action");
+            let input =
+                rpl_policy::obs::StepInput { state: &state, command: &cmd, upper_ref: &upper };
+            from_sim.step(&input, None).expect("step");
+            if k < 125 {
+                worst_sim = worst_sim.max(diff(from_sim.last_observation(0).expect("obs"), logged));
+            }
+            // 3. The action from the logged observation.
+            let logged_obs: Vec<f32> = logged.iter().map(|&x| x as f32).collect();
+            let a = model.infer_observations(&[&logged_obs]).expect("inference");
+            worst_act = worst_act.max(diff(a, &row[act0..act0 + 12]));
+            let q: Vec<f64> = (0..12).map(|j| 0.25 * row[act0 + j] + spec.default_pos[j]).collect();
+            targets = pd(&q);
+        }
+        println!(
+            "{file}: {} steps, max |obs| from the logged state {worst_log:.1e}, from the sim (2.5 s) {worst_sim:.1e}, max |action| {worst_act:.1e}",
+            rows.len()
+        );
+        assert!(rows.len() > 900, "{file}: only {} steps", rows.len());
+        assert!(worst_log < 1e-5, "{file}: observation from the logged state off by {worst_log}");
+        assert!(worst_sim < 1e-5, "{file}: observation from the sim off by {worst_sim}");
+        assert!(worst_act < 1e-4, "{file}: action off by {worst_act}");
+    }
+}
