@@ -1,5 +1,20 @@
 # FALCON decoupled locomotion policy (lower body 0..14), G1 29 DoF
 # (policies/falcon_dec_loco_g1_29dof/SPEC.md). The arms follow the upper-body reference.
+runtime:
+  dds:
+    network: loopback
+node:
+  state_topic: /rpl/state
+  locomotion_topic: /rpl/cmd/locomotion
+  upper_body_topic: /rpl/cmd/upper_body
+  outputs:
+    - topic: /rpl/action/lower
+      joints: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14]
+    - topic: /rpl/action/upper
+      joints: [15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28]
+  state_timeout: 0.1       # s: an older state is not acted on
+  command_timeout: 0.5     # s without a locomotion command before it decays ...
+  command_decay: 1.0       # ... over this long to stance at zero velocity
 policy:
   name: falcon_dec_loco_g1_29dof
   model: "{assets}/policies/falcon_dec_loco_g1_29dof/policy.onnx"

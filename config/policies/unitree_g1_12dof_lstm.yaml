@@ -1,5 +1,18 @@
 # unitree_rl_gym G1 walking policy, 12 leg DoF, LSTM (policies/unitree_g1_12dof_lstm/SPEC.md).
 # Motors 12..28 are not driven by this policy (on a 29-DoF robot the bridge holds them).
+runtime:
+  dds:
+    network: loopback
+node:
+  state_topic: /rpl/state
+  locomotion_topic: /rpl/cmd/locomotion
+  upper_body_topic: /rpl/cmd/upper_body
+  outputs:
+    - topic: /rpl/action/lower
+      joints: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
+  state_timeout: 0.1       # s: an older state is not acted on
+  command_timeout: 0.5     # s without a locomotion command before it decays ...
+  command_decay: 1.0       # ... over this long to stance at zero velocity
 policy:
   name: unitree_g1_12dof_lstm
   model: "{assets}/policies/unitree_g1_12dof_lstm/policy.onnx"

@@ -17,6 +17,7 @@
 
 pub mod action;
 pub mod engine;
+pub mod node;
 pub mod obs;
 mod policy;
 pub mod spec;
@@ -60,12 +61,19 @@ pub struct PolicyFile {
     pub runtime: RuntimeConfig,
     /// The policy.
     pub policy: spec::PolicySpec,
+    /// Topics and input handling when run as a node.
+    #[serde(default)]
+    pub node: Option<node::NodeConfig>,
 }
 
 impl Validate for PolicyFile {
     fn validate(&self) -> Result<(), KeyError> {
         self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.policy.validate().map_err(|e| e.under("policy"))
+        self.policy.validate().map_err(|e| e.under("policy"))?;
+        if let Some(n) = &self.node {
+            n.validate().map_err(|e| e.under("node"))?;
+        }
+        Ok(())
     }
 }
 

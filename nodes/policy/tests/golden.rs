@@ -165,6 +165,7 @@ fn csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
 ///   few seconds (open-loop walking amplifies the 1e-8 rounding); it must match for the first
 ///   2.5 s;
 /// - its action from the logged observation, with the LSTM state carried over the whole run.
+///
 /// (Closed through its own last action and LSTM state the network amplifies input rounding, so
 /// the closed loop is checked separately, by the trajectory.)
 #[test]
