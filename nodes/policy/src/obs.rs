@@ -191,3 +191,123 @@ impl ObservationBuilder {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use rpl_msgs::rpl_msgs::{LocomotionCommand, RobotState};
+
+    use super::*;
+    use crate::spec::{History, HistoryFill, HistoryOrder, PerElement, PolicySpec, Source, Term};
+
+    fn spec() -> PolicySpec {
+        let yaml = r#"
+name: t
+model: none.onnx
+timing: {control_dt: 0.02, decimation: 1}
+observed_joints: [0, 1]
+default_pos: [0.5, -0.5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+joint_limits:
+  lower: [-9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9, -9]
+  upper: [9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9]
+kp: [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+kd: [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+inputs: []
+action: {output: a, joints: [0, 1], scale: 1.0}
+"#;
+        serde_yaml_ng::from_str(yaml).expect("spec")
+    }
+
+    fn terms() -> Vec<Term> {
+        vec![
+            Term {
+                name: "q".into(),
+                source: Source::DofPos,
+                scale: PerElement::Each(vec![1.0, 10.0]),
+                clip: None,
+            },
+            Term {
+                name: "vx".into(),
+                source: Source::CommandLinVel,
+                scale: PerElement::All(2.0),
+                clip: Some(0.5),
+            },
+        ]
+    }
+
+    fn frame(b: &mut ObservationBuilder, q0: f32) -> Vec<f32> {
+        let mut s = RobotState::default();
+        s.q[0] = q0;
+        s.q[1] = -0.25;
+        let c = LocomotionCommand { vx: 0.1, vy: 1.0, ..LocomotionCommand::default() };
+        let u = [0.0f32; 29];
+        let input = StepInput { state: &s, command: &c, upper_ref: &u };
+        b.build(&input, &StepContext { last_action: &[], phase: 0.0 }).to_vec()
+    }
+
+    #[test]
+    fn terms_apply_offset_scale_and_clip() {
+        let s = spec();
+        let mut b = ObservationBuilder::new(&s, &terms(), &History::default());
+        // q - default, scaled per element; vx, vy scaled by 2 and clipped to 0.5.
+        assert_eq!(frame(&mut b, 1.5), vec![1.0, 2.5, 0.2, 0.5]);
+    }
+
+    #[test]
+    fn history_oldest_first_starts_from_zeros() {
+        let s = spec();
+        let h = History { length: 3, order: HistoryOrder::OldestFirst, fill: HistoryFill::Zeros };
+        let mut b = ObservationBuilder::new(&s, &terms(), &h);
+        let f1 = frame(&mut b, 1.5);
+        assert_eq!(&f1[..8], &[0.0; 8]);
+        assert_eq!(&f1[8..], &[1.0, 2.5, 0.2, 0.5]);
+        let f2 = frame(&mut b, 2.5);
+        assert_eq!(&f2[4..8], &[1.0, 2.5, 0.2, 0.5]);
+        assert_eq!(f2[8], 2.0);
+        frame(&mut b, 3.5);
+        let f4 = frame(&mut b, 4.5);
+        assert_eq!([f4[0], f4[4], f4[8]], [2.0, 3.0, 4.0], "the oldest frame drops out");
+        b.reset();
+        assert_eq!(&frame(&mut b, 1.5)[..4], &[0.0; 4]);
+    }
+
+    #[test]
+    fn history_newest_first_and_first_frame_fill() {
+        let s = spec();
+        let h =
+            History { length: 3, order: HistoryOrder::NewestFirst, fill: HistoryFill::FirstFrame };
+        let mut b = ObservationBuilder::new(&s, &terms(), &h);
+        let f1 = frame(&mut b, 1.5);
+        assert_eq!([f1[0], f1[4], f1[8]], [1.0, 1.0, 1.0], "filled with the first frame");
+        let f2 = frame(&mut b, 2.5);
+        assert_eq!([f2[0], f2[4], f2[8]], [2.0, 1.0, 1.0], "newest first");
+    }
+
+    #[test]
+    fn sorted_order_is_ascii() {
+        let t = vec![
+            Term {
+                name: "b".into(),
+                source: Source::CosPhase,
+                scale: PerElement::All(1.0),
+                clip: None,
+            },
+            Term {
+                name: "B".into(),
+                source: Source::SinPhase,
+                scale: PerElement::All(1.0),
+                clip: None,
+            },
+            Term {
+                name: "a".into(),
+                source: Source::CommandStand,
+                scale: PerElement::All(1.0),
+                clip: None,
+            },
+        ];
+        let names: Vec<String> = PolicySpec::ordered_terms(&t, crate::spec::TermOrder::Sorted)
+            .into_iter()
+            .map(|t| t.name)
+            .collect();
+        assert_eq!(names, ["B", "a", "b"]);
+    }
+}

@@ -1,7 +1,7 @@
 //! A perceptive policy (the transformer student fixture): depth and DFSV inputs come from the
 //! DepthObservation; missing, mis-sized or non-finite depth produces no targets.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rpl_msgs::rpl_msgs::{DepthObservation, LocomotionCommand, RobotState};
 use rpl_policy::{Policy, PolicyError, obs::StepInput};
@@ -9,7 +9,7 @@ use rpl_policy::{Policy, PolicyError, obs::StepInput};
 fn policy() -> Policy {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/policies/student_depth_example.yaml");
-    rpl_policy::load(&PathBuf::from(path), &[]).expect("student").1
+    rpl_policy::load(&path, &[]).expect("student").1
 }
 
 fn depth(scales: [f32; 2]) -> DepthObservation {
@@ -26,8 +26,7 @@ fn depth(scales: [f32; 2]) -> DepthObservation {
 }
 
 fn step(p: &mut Policy, d: Option<&DepthObservation>) -> Result<Vec<f64>, PolicyError> {
-    let mut s = RobotState::default();
-    s.projected_gravity = [0.0, 0.0, -1.0];
+    let s = RobotState { projected_gravity: [0.0, 0.0, -1.0], ..RobotState::default() };
     let cmd =
         LocomotionCommand { mode: 1, vx: 0.5, base_height: 0.75, ..LocomotionCommand::default() };
     let u = [0.0f32; 29];
