@@ -424,10 +424,10 @@ impl Bridge {
             1.0
         };
         let mut limited = 0;
-        for i in 0..MOTORS {
+        for (i, &meas) in measured.iter().enumerate() {
             let (q, kp, kd) = match self.mode {
-                Mode::ZeroTorque => (measured[i], 0.0, 0.0),
-                Mode::Damping => (measured[i], 0.0, cfg.damping_kd[i]),
+                Mode::ZeroTorque => (meas, 0.0, 0.0),
+                Mode::Damping => (meas, 0.0, cfg.damping_kd[i]),
                 Mode::Ramp => {
                     let q = self.ramp_from[i] + (cfg.default_pose[i] - self.ramp_from[i]) * alpha;
                     (q, cfg.hold_kp[i], cfg.hold_kd[i])
@@ -452,7 +452,7 @@ impl Bridge {
                 target = target.clamp(self.last_q[i] - step, self.last_q[i] + step);
                 if kp > 0.0 {
                     let band = cfg.torque_error_margin * self.limits.torque[i] / kp;
-                    target = target.clamp(measured[i] - band, measured[i] + band);
+                    target = target.clamp(meas - band, meas + band);
                 }
                 if target != q {
                     limited += 1;

@@ -278,7 +278,9 @@ impl Validate for BridgeConfig {
             return Err(KeyError::new("mode_pr", "must be 0 (PR) or 1 (AB)"));
         }
         if self.lockstep.enabled
-            && (self.lockstep.decimation == 0 || !(self.lockstep.timeout > 0.0))
+            && (self.lockstep.decimation == 0
+                || self.lockstep.timeout.is_nan()
+                || self.lockstep.timeout <= 0.0)
         {
             return Err(KeyError::new("lockstep", "needs decimation >= 1 and a positive timeout"));
         }
