@@ -168,3 +168,33 @@ class Odometry_(idl.IdlStruct, typename="nav_msgs.msg.dds_.Odometry_"):
     child_frame_id: str
     pose: PoseWithCovariance_
     twist: TwistWithCovariance_
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class BridgeStatus_(idl.IdlStruct, typename="rpl_msgs.msg.dds_.BridgeStatus_"):
+    header: Header_
+    state: types.uint8
+    reason: str
+    time_in_state: types.float64
+    faults: types.uint32
+    lowstate_received: types.uint64
+    lowstate_rejected: types.uint64
+    targets_received: types.uint64
+    targets_rejected: types.uint64
+    lowcmd_sent: types.uint64
+    target_age: types.float64
+
+
+@dataclass
+@annotate.final
+@annotate.autoid("sequential")
+class BridgeRequest_(idl.IdlStruct, typename="rpl_msgs.msg.dds_.BridgeRequest_"):
+    header: Header_
+    request: types.uint8
+    reason: str
+
+
+STATE_ZERO_TORQUE, STATE_RAMP, STATE_HOLD, STATE_ACTIVE, STATE_DAMPING = range(5)
+FAULT_STATE_STALE, FAULT_TARGETS_STALE, FAULT_TILT, FAULT_ESTOP, FAULT_BAD_INPUT = 1, 2, 4, 8, 16

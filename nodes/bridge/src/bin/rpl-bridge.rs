@@ -81,7 +81,11 @@ fn main() -> anyhow::Result<()> {
     let watchdog_tick =
         Duration::from_secs_f64((cfg.watchdog.state_timeout / 2.0).min(cfg.status_period));
     let lockstep_timeout = Duration::from_secs_f64(cfg.lockstep.timeout);
-    let mut next_status = Instant::now();
+    // The first status (zero torque, before any input) goes out at once.
+    if let Err(e) = io.status.publish(bridge.status(node.clock().now_ns(), node.clock().now())) {
+        tracing::debug!(error = %e, "status not sent");
+    }
+    let mut next_status = Instant::now() + status_period;
     let mut last_transitions = 0;
     let mut lockstep_timeouts = 0u64;
     tracing::info!(lockstep = cfg.lockstep.enabled, auto_start = cfg.auto_start, "bridge running");
