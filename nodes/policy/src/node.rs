@@ -3,6 +3,8 @@
 //! stance at zero velocity), and turns the policy's targets into JointTargets messages, one per
 //! configured output topic, each stamped with the state it was computed from.
 
+use std::collections::VecDeque;
+
 use rpl_msgs::{
     builtin_interfaces::Time,
     rpl_msgs::{DepthObservation, JointTargets, LocomotionCommand, RobotState, UpperBodyCommand},
@@ -53,6 +55,46 @@ pub struct NodeConfig {
     /// The command before any arrives and after a decay (stance, zero velocity).
     #[serde(default = "default_command")]
     pub default_command: CommandValues,
+    /// How commands are matched to states.
+    #[serde(default)]
+    pub command_timing: CommandTiming,
+    /// Sim lockstep: wait (bounded) until the commands cover a state's time before acting on it.
+    #[serde(default)]
+    pub lockstep: CommandWait,
+}
+
+/// How commands are matched to states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandTiming {
+    /// The latest command received (teleop, the robot); silence is measured on the node clock.
+    #[default]
+    Latest,
+    /// Commands are stamped with the time they apply from; a state at time t (its tick times the
+    /// physics period) gets the latest command stamped <= t (scenarios on sim time).
+    Stamped,
+}
+
+/// Waiting for commands in sim lockstep.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandWait {
+    /// Wait for commands stamped at or after the state's time before acting.
+    #[serde(default)]
+    pub wait_for_commands: bool,
+    /// Wall seconds to wait.
+    #[serde(default = "d_wait")]
+    pub timeout: f64,
+}
+
+fn d_wait() -> f64 {
+    2.0
+}
+
+impl Default for CommandWait {
+    fn default() -> Self {
+        CommandWait { wait_for_commands: false, timeout: d_wait() }
+    }
 }
 
 /// Locomotion command values (a LocomotionCommand without its header).
@@ -192,6 +234,35 @@ pub struct PolicyNode {
     outputs: Vec<JointTargets>,
     counts: NodeCounts,
     last_tick: Option<u32>,
+    /// Stamped timing: commands not yet superseded, by stamp.
+    loco_queue: VecDeque<LocomotionCommand>,
+    upper_queue: VecDeque<UpperBodyCommand>,
+    /// Stamped timing: the stamp of the locomotion command in force.
+    command_stamp: Option<i64>,
+}
+
+/// Most stamped commands kept ahead.
+const QUEUE: usize = 256;
+
+fn insert_by_stamp<T: Clone>(q: &mut VecDeque<T>, item: &T, stamp: impl Fn(&T) -> i64) {
+    let s = stamp(item);
+    match q.iter().position(|x| stamp(x) >= s) {
+        Some(i) if stamp(&q[i]) == s => q[i] = item.clone(),
+        Some(i) => q.insert(i, item.clone()),
+        None => q.push_back(item.clone()),
+    }
+    while q.len() > QUEUE {
+        q.pop_front();
+    }
+}
+
+/// Takes the latest entry stamped <= t off the front of `q` (dropping older ones).
+fn due<T>(q: &mut VecDeque<T>, t: i64, stamp: impl Fn(&T) -> i64) -> Option<T> {
+    let mut out = None;
+    while q.front().is_some_and(|x| stamp(x) <= t) {
+        out = q.pop_front();
+    }
+    out
 }
 
 fn ns(t: Time) -> i64 {
@@ -222,7 +293,27 @@ impl PolicyNode {
             outputs,
             counts: NodeCounts::default(),
             last_tick: None,
+            loco_queue: VecDeque::with_capacity(QUEUE + 1),
+            upper_queue: VecDeque::with_capacity(QUEUE + 1),
+            command_stamp: None,
         }
+    }
+
+    /// The time a state with `tick` stands for (its tick times the physics period).
+    pub fn state_time(&self, tick: u32) -> Time {
+        let t = &self.policy.spec().timing;
+        Time::from_secs_f64(f64::from(tick) * t.control_dt / f64::from(t.decimation))
+    }
+
+    /// Stamped timing: whether commands stamped at or after the time of `tick` have arrived
+    /// (always true with latest timing).
+    pub fn commands_cover(&self, tick: u32) -> bool {
+        if self.config.command_timing == CommandTiming::Latest {
+            return true;
+        }
+        let t = ns(self.state_time(tick));
+        let newest = |stamps: Option<i64>| stamps.is_some_and(|s| s >= t);
+        newest(self.loco_queue.back().map(|c| ns(c.header.stamp)).or(self.command_stamp))
     }
 
     /// The configuration.
@@ -255,9 +346,22 @@ impl PolicyNode {
             self.counts.bad_commands += 1;
             return Err(PolicyError::BadInput(format!("locomotion command {cmd:?}")));
         }
-        self.command = cmd.clone();
-        self.command_at = Some(ns(now));
+        match self.config.command_timing {
+            CommandTiming::Latest => {
+                self.command = cmd.clone();
+                self.command_at = Some(ns(now));
+            }
+            CommandTiming::Stamped => {
+                insert_by_stamp(&mut self.loco_queue, cmd, |c| ns(c.header.stamp))
+            }
+        }
         Ok(())
+    }
+
+    fn apply_upper(&mut self, cmd: &UpperBodyCommand) {
+        for (&j, &q) in cmd.joint_indices.iter().zip(&cmd.q) {
+            self.upper_ref[usize::from(j)] = q;
+        }
     }
 
     /// An upper-body command arrived: absolute targets for the listed motors.
@@ -272,8 +376,11 @@ impl PolicyNode {
                     .into(),
             ));
         }
-        for (&j, &q) in cmd.joint_indices.iter().zip(&cmd.q) {
-            self.upper_ref[usize::from(j)] = q;
+        match self.config.command_timing {
+            CommandTiming::Latest => self.apply_upper(cmd),
+            CommandTiming::Stamped => {
+                insert_by_stamp(&mut self.upper_queue, cmd, |c| ns(c.header.stamp))
+            }
         }
         Ok(())
     }
@@ -287,7 +394,11 @@ impl PolicyNode {
     /// `command_timeout`, decaying linearly over `command_decay` to the default (stance, zero
     /// velocity).
     pub fn effective_command(&self, now: Time) -> (LocomotionCommand, bool) {
-        let Some(at) = self.command_at else {
+        let at = match self.config.command_timing {
+            CommandTiming::Latest => self.command_at,
+            CommandTiming::Stamped => self.command_stamp,
+        };
+        let Some(at) = at else {
             return (self.command.clone(), false);
         };
         let silent = (ns(now) - at) as f64 * 1e-9 - self.config.command_timeout;
@@ -330,6 +441,9 @@ impl PolicyNode {
         if self.last_tick.is_some_and(|t| state.tick < t) {
             tracing::info!(tick = state.tick, "state tick went back: new episode");
             self.policy.reset();
+            self.loco_queue.clear();
+            self.upper_queue.clear();
+            self.command_stamp = None;
         }
         self.last_tick = Some(state.tick);
         if !self.acts_on(state.tick) {
@@ -340,7 +454,22 @@ impl PolicyNode {
             self.counts.stale_states += 1;
             return Ok(None);
         }
-        let (command, decayed) = self.effective_command(now);
+        let at = match self.config.command_timing {
+            CommandTiming::Latest => now,
+            CommandTiming::Stamped => {
+                // The commands due at this state's time.
+                let t = self.state_time(state.tick);
+                if let Some(c) = due(&mut self.loco_queue, ns(t), |c| ns(c.header.stamp)) {
+                    self.command_stamp = Some(ns(c.header.stamp));
+                    self.command = c;
+                }
+                if let Some(u) = due(&mut self.upper_queue, ns(t), |c| ns(c.header.stamp)) {
+                    self.apply_upper(&u);
+                }
+                t
+            }
+        };
+        let (command, decayed) = self.effective_command(at);
         let input = StepInput { state, command: &command, upper_ref: &self.upper_ref };
         let targets = match self.policy.step(&input, self.depth.as_ref()) {
             Ok(t) => t,

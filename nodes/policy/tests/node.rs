@@ -144,3 +144,36 @@ fn a_tick_going_back_starts_a_new_episode() {
     let again = n.on_state(&state(0, 0.0), t(0.0)).expect("ok").expect("acts")[0].q.clone();
     assert_eq!(first, again, "history and last action were reset");
 }
+
+#[test]
+fn stamped_commands_apply_from_their_time_on_the_state_tick() {
+    let (file, policy) = rpl_policy::load(
+        &repo().join("config/policies/falcon_g1_29dof.yaml"),
+        &["node.command_timing=stamped".into()],
+    )
+    .expect("policy");
+    let mut n = PolicyNode::new(policy, file.node.expect("node"));
+    let at = |s: f64, vx: f32| LocomotionCommand {
+        header: Header::new(t(s), ""),
+        mode: 1,
+        vx,
+        base_height: 0.75,
+        ..LocomotionCommand::default()
+    };
+    // Published ahead: for t = 0.02 s (tick 4) and t = 0.04 s (tick 8).
+    n.on_locomotion(&at(0.02, 0.3), t(0.0)).expect("good");
+    n.on_locomotion(&at(0.04, 0.6), t(0.0)).expect("good");
+    n.on_locomotion(&at(0.04, 0.6), t(0.0)).expect("a duplicate is harmless");
+    assert!(n.commands_cover(8) && !n.commands_cover(12));
+    // Tick 0: nothing due yet, the default command.
+    n.on_state(&state(0, 0.0), t(0.0)).expect("ok");
+    assert_eq!(n.effective_command(n.state_time(0)).0.vx, 0.0);
+    // Tick 4 gets the command stamped 0.02 s, tick 8 the one stamped 0.04 s.
+    n.on_state(&state(4, 0.0), t(0.0)).expect("ok");
+    assert_eq!(n.effective_command(n.state_time(4)).0.vx, 0.3);
+    n.on_state(&state(8, 0.0), t(0.0)).expect("ok");
+    assert_eq!(n.effective_command(n.state_time(8)).0.vx, 0.6);
+    // Silence is measured in state time: 0.5 s + 1 s decay after the last stamp.
+    let (c, decayed) = n.effective_command(Time::from_secs_f64(1.04));
+    assert!(decayed && (c.vx - 0.3).abs() < 1e-6);
+}

@@ -9,6 +9,8 @@
 //! observation produce no targets (the bridge's watchdog takes over); a silent locomotion
 //! command decays to stance.
 
+use std::time::{Duration, Instant};
+
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::rpl_msgs::{
@@ -68,6 +70,9 @@ fn main() -> anyhow::Result<()> {
     if let Some(d) = depth.as_mut() {
         waiter.register(d)?;
     }
+    let wait_commands = node_cfg.lockstep.wait_for_commands;
+    let wait_timeout = Duration::from_secs_f64(node_cfg.lockstep.timeout);
+    let mut command_waits_timed_out = 0u64;
     let mut core = PolicyNode::new(policy, node_cfg);
     tracing::info!(policy = %file.policy.name, perceptive, "policy node running");
     loop {
@@ -80,6 +85,7 @@ fn main() -> anyhow::Result<()> {
             ("bad_commands", c.bad_commands),
             ("decayed_steps", c.decayed_steps),
             ("publish_failures", pubs.iter().map(Publisher::failed).sum()),
+            ("command_waits_timed_out", command_waits_timed_out),
         ];
         if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {
             break;
@@ -101,6 +107,28 @@ fn main() -> anyhow::Result<()> {
             core.on_depth(obs);
         }
         while let Some((s, _)) = state.take() {
+            // Sim lockstep: act only once the commands for this state's time are here.
+            if wait_commands && core.acts_on(s.tick) && !core.commands_cover(s.tick) {
+                let deadline = Instant::now() + wait_timeout;
+                while !core.commands_cover(s.tick) {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        command_waits_timed_out += 1;
+                        tracing::warn!(tick = s.tick, "no command for this tick in time");
+                        break;
+                    }
+                    if node.wait(&mut waiter, Some(left), &[])? == Wake::Shutdown {
+                        return Ok(());
+                    }
+                    let now = node.clock().now();
+                    while let Some((cmd, _)) = loco.take() {
+                        let _ = core.on_locomotion(&cmd, now);
+                    }
+                    while let Some((cmd, _)) = upper.take() {
+                        let _ = core.on_upper_body(&cmd);
+                    }
+                }
+            }
             let now = node.clock().now();
             match core.on_state(&s, now) {
                 Ok(Some(msgs)) => {
