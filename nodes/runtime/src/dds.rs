@@ -57,6 +57,21 @@ impl std::str::FromStr for Network {
     }
 }
 
+impl std::fmt::Display for Network {
+    /// The same string [`str::parse`] takes.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Network::Loopback => f.write_str("loopback"),
+            Network::All => f.write_str("all"),
+            Network::Interface(i) => f.write_str(i),
+            Network::Addresses(a) => {
+                let s: Vec<String> = a.iter().map(ToString::to_string).collect();
+                f.write_str(&s.join(","))
+            }
+        }
+    }
+}
+
 /// The `dds:` section every node config has.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -205,6 +220,11 @@ pub enum Qos {
     /// Latched state (e.g. bridge status): reliable, transient local, keep last 1, so late
     /// joiners get the latest value.
     Latched,
+    /// Watching a stream without taking part (launcher, recorder): the reader is best effort
+    /// (so it never holds a writer back) with a deep history (keep last 1024), so it sees every
+    /// sample a loopback or LAN link delivers even when it reads in bursts. The writer is as
+    /// [`Qos::Control`].
+    Monitor,
 }
 
 impl Qos {
@@ -213,7 +233,7 @@ impl Qos {
         let base = QosProfile::subscription_default();
         match self {
             Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
-            Qos::Control => base
+            Qos::Control | Qos::Monitor => base
                 .reliability(Reliability::Reliable { when_full: WhenFull::Fail })
                 .history(History::KeepLast { depth: 1 }),
             Qos::Command => base
@@ -236,6 +256,9 @@ impl Qos {
         match self {
             Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
             Qos::Control => base.history(History::KeepLast { depth: 8 }),
+            Qos::Monitor => {
+                base.reliability(Reliability::BestEffort).history(History::KeepLast { depth: 1024 })
+            }
             Qos::Command | Qos::Latched => self.writer(),
         }
     }
@@ -273,6 +296,10 @@ mod tests {
         let e = network_addresses(&Network::Interface("no-such-if0".into())).expect_err("missing");
         assert!(e.to_string().contains("no-such-if0"), "{e}");
         assert!(network_addresses(&Network::Interface("lo".into())).is_ok());
+        for n in ["loopback", "all", "eth0", "192.168.123.10,127.0.0.1"] {
+            let parsed: Network = n.parse().expect("parses");
+            assert_eq!(parsed.to_string(), n, "Display round-trips");
+        }
     }
 
     #[test]

@@ -52,6 +52,30 @@ impl Heartbeat {
         while self.next_due <= now {
             self.next_due += self.period;
         }
+        Some(self.build(now, stamp, level, message, counters))
+    }
+
+    /// The heartbeat to publish now, due or not (the last one of a stopping node, so its final
+    /// counters are seen).
+    pub fn force(
+        &mut self,
+        now: Instant,
+        stamp: Time,
+        level: u8,
+        message: &str,
+        counters: &[(&str, u64)],
+    ) -> &NodeHealth {
+        self.build(now, stamp, level, message, counters)
+    }
+
+    fn build(
+        &mut self,
+        now: Instant,
+        stamp: Time,
+        level: u8,
+        message: &str,
+        counters: &[(&str, u64)],
+    ) -> &NodeHealth {
         let m = &mut self.msg;
         m.header = Header { stamp, frame_id: String::new() };
         m.level = level;
@@ -68,7 +92,7 @@ impl Heartbeat {
         m.counter_values.extend(counters.iter().map(|(_, v)| *v));
         m.seq = self.beats;
         self.beats += 1;
-        Some(&self.msg)
+        &self.msg
     }
 }
 
@@ -106,5 +130,10 @@ mod tests {
         // Missed periods are skipped: the next is due at 4 s, not at 2 s.
         assert!(h.poll(t0 + Duration::from_millis(3600), Time::default(), 0, "", &[]).is_none());
         assert!(h.poll(t0 + Duration::from_millis(4000), Time::default(), 0, "", &[]).is_some());
+        // A forced beat goes out at once and does not move the schedule.
+        let m =
+            h.force(t0 + Duration::from_millis(4100), Time::default(), 0, "stopped", &[("rx", 10)]);
+        assert_eq!((m.seq, m.message.as_str(), m.counter_values[0]), (3, "stopped", 10));
+        assert!(h.poll(t0 + Duration::from_millis(4200), Time::default(), 0, "", &[]).is_none());
     }
 }

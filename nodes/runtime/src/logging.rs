@@ -1,5 +1,5 @@
 //! Structured logs through `tracing`, as text for people or JSON lines for tools. Records from
-//! the `log` crate (RustDDS, ros2-client) are forwarded.
+//! the `log` crate (RustDDS, ros2-client) are forwarded. Text is coloured only on a terminal.
 
 use tracing_subscriber::{EnvFilter, fmt, prelude::*};
 
@@ -21,6 +21,12 @@ pub const DDS_QUIET: &str =
 /// Default filter: our crates at info, the DDS stack quiet.
 pub const DEFAULT_FILTER: &str = "info";
 
+/// Colours only on a terminal and without `NO_COLOR` (log files stay plain text).
+fn ansi() -> bool {
+    use std::io::IsTerminal;
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
 /// Installs the global subscriber. `filter` is an `EnvFilter` directive (e.g. `debug` or
 /// `info,rpl_bridge=trace`); the DDS stack stays quiet unless the filter names `rustdds` or
 /// `ros2_client` itself. `RUST_LOG` is used when it is `None`. Calling it twice is harmless.
@@ -34,7 +40,9 @@ pub fn init(format: LogFormat, filter: Option<&str>) {
     };
     let registry = tracing_subscriber::registry().with(filter);
     let result = match format {
-        LogFormat::Text => registry.with(fmt::layer().with_writer(std::io::stderr)).try_init(),
+        LogFormat::Text => {
+            registry.with(fmt::layer().with_ansi(ansi()).with_writer(std::io::stderr)).try_init()
+        }
         LogFormat::Json => registry
             .with(fmt::layer().json().flatten_event(true).with_writer(std::io::stderr))
             .try_init(),

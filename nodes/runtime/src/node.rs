@@ -244,6 +244,16 @@ impl RplNode {
         }
     }
 
+    /// Publishes a heartbeat now with `message` and the final `counters`: call it once when the
+    /// node stops, so supervisors see what it counted to the end.
+    pub fn final_heartbeat(&mut self, message: &str, counters: &[(&str, u64)]) {
+        let stamp = self.clock.now();
+        let msg = self.heartbeat.force(Instant::now(), stamp, 0, message, counters).clone();
+        if let Err(e) = self.health.publish(msg) {
+            tracing::debug!(error = %e, "final heartbeat not sent");
+        }
+    }
+
     /// Waits with `waiter` until input, `timeout` or shutdown, publishing heartbeats on time
     /// meanwhile. Returns [`Wake::Timeout`] only when `timeout` itself passed.
     pub fn wait(

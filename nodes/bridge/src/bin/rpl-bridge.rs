@@ -10,7 +10,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::bail;
 use clap::Parser;
-use rpl_bridge::{BridgeFile, bridge::Bridge, config::Limits};
+use rpl_bridge::{
+    BridgeFile,
+    bridge::{Bridge, Counts},
+    config::Limits,
+};
 use rpl_msgs::{
     rpl_msgs::{BridgeRequest, BridgeStatus, JointTargets, RobotState},
     std_msgs::Header,
@@ -89,18 +93,8 @@ fn main() -> anyhow::Result<()> {
     let mut last_transitions = 0;
     let mut lockstep_timeouts = 0u64;
     tracing::info!(lockstep = cfg.lockstep.enabled, auto_start = cfg.auto_start, "bridge running");
-    loop {
-        let c = bridge.counts();
-        let counters = [
-            ("lowstate_received", c.lowstate_received),
-            ("lowstate_rejected_crc", c.lowstate_rejected_crc),
-            ("lowstate_rejected_non_finite", c.lowstate_rejected_non_finite),
-            ("targets_received", c.targets_received),
-            ("targets_rejected", c.targets_rejected),
-            ("lowcmd_sent", io.lowcmd.sent()),
-            ("targets_limited", c.targets_limited),
-            ("lockstep_timeouts", lockstep_timeouts),
-        ];
+    'main: loop {
+        let counters = counters(&bridge.counts(), io.lowcmd.sent(), lockstep_timeouts);
         if node.wait(&mut waiter, Some(watchdog_tick), &counters)? == Wake::Shutdown {
             break;
         }
@@ -130,7 +124,7 @@ fn main() -> anyhow::Result<()> {
                         break;
                     }
                     if node.wait(&mut waiter, Some(left), &counters)? == Wake::Shutdown {
-                        return Ok(());
+                        break 'main;
                     }
                     drain_inputs(&mut bridge, &mut io, node.clock().now_ns());
                 }
@@ -161,6 +155,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let c = bridge.counts();
+    node.final_heartbeat("stopped", &counters(&c, io.lowcmd.sent(), lockstep_timeouts));
     tracing::info!(
         lowstate_received = c.lowstate_received,
         lowstate_rejected_crc = c.lowstate_rejected_crc,
@@ -174,4 +169,18 @@ fn main() -> anyhow::Result<()> {
         "bridge stopped"
     );
     Ok(())
+}
+
+/// The heartbeat counters.
+fn counters(c: &Counts, lowcmd_sent: u64, lockstep_timeouts: u64) -> [(&'static str, u64); 8] {
+    [
+        ("lowstate_received", c.lowstate_received),
+        ("lowstate_rejected_crc", c.lowstate_rejected_crc),
+        ("lowstate_rejected_non_finite", c.lowstate_rejected_non_finite),
+        ("targets_received", c.targets_received),
+        ("targets_rejected", c.targets_rejected),
+        ("lowcmd_sent", lowcmd_sent),
+        ("targets_limited", c.targets_limited),
+        ("lockstep_timeouts", lockstep_timeouts),
+    ]
 }

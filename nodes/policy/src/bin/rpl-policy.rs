@@ -16,7 +16,10 @@ use clap::Parser;
 use rpl_msgs::rpl_msgs::{
     DepthObservation, JointTargets, LocomotionCommand, RobotState, UpperBodyCommand,
 };
-use rpl_policy::{PolicyFile, node::PolicyNode};
+use rpl_policy::{
+    PolicyFile,
+    node::{NodeCounts, PolicyNode},
+};
 use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Wake};
 
 #[derive(Parser)]
@@ -75,18 +78,9 @@ fn main() -> anyhow::Result<()> {
     let mut command_waits_timed_out = 0u64;
     let mut core = PolicyNode::new(policy, node_cfg);
     tracing::info!(policy = %file.policy.name, perceptive, "policy node running");
-    loop {
-        let c = core.counts();
-        let counters = [
-            ("states", c.states),
-            ("steps", c.steps),
-            ("stale_states", c.stale_states),
-            ("refused", c.refused),
-            ("bad_commands", c.bad_commands),
-            ("decayed_steps", c.decayed_steps),
-            ("publish_failures", pubs.iter().map(Publisher::failed).sum()),
-            ("command_waits_timed_out", command_waits_timed_out),
-        ];
+    'main: loop {
+        let failed = pubs.iter().map(Publisher::failed).sum();
+        let counters = counters(&core.counts(), failed, command_waits_timed_out);
         if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {
             break;
         }
@@ -118,7 +112,7 @@ fn main() -> anyhow::Result<()> {
                         break;
                     }
                     if node.wait(&mut waiter, Some(left), &[])? == Wake::Shutdown {
-                        return Ok(());
+                        break 'main;
                     }
                     let now = node.clock().now();
                     while let Some((cmd, _)) = loco.take() {
@@ -146,6 +140,8 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let c = core.counts();
+    let failed = pubs.iter().map(Publisher::failed).sum();
+    node.final_heartbeat("stopped", &counters(&c, failed, command_waits_timed_out));
     tracing::info!(
         states = c.states,
         steps = c.steps,
@@ -154,4 +150,18 @@ fn main() -> anyhow::Result<()> {
         "policy node stopped"
     );
     Ok(())
+}
+
+/// The heartbeat counters.
+fn counters(c: &NodeCounts, publish_failures: u64, waits: u64) -> [(&'static str, u64); 8] {
+    [
+        ("states", c.states),
+        ("steps", c.steps),
+        ("stale_states", c.stale_states),
+        ("refused", c.refused),
+        ("bad_commands", c.bad_commands),
+        ("decayed_steps", c.decayed_steps),
+        ("publish_failures", publish_failures),
+        ("command_waits_timed_out", waits),
+    ]
 }

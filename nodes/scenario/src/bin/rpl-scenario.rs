@@ -133,6 +133,8 @@ fn main() -> anyhow::Result<()> {
             last_progress = Instant::now();
         }
     }
+    let failed = out.loco.failed() + out.upper.failed();
+    node.final_heartbeat("stopped", &[("commands_sent", out.loco.sent()), ("failed", failed)]);
     tracing::info!(sent = out.loco.sent(), "scenario stopped");
     Ok(())
 }

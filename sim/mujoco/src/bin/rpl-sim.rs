@@ -75,6 +75,7 @@ fn main() -> anyhow::Result<()> {
         Mode::Realtime => realtime(&mut node, &mut sim, &mut io, &mut stats),
     };
     let wall = started.elapsed().as_secs_f64();
+    node.final_heartbeat("stopped", &counters(&sim, &io, &stats));
     let c = sim.counts();
     let sim_time = sim.world().time();
     tracing::info!(

@@ -1,0 +1,37 @@
+# As falcon_sim.yaml, with FALCON's decoupled-locomotion policy (falcon_dec_loco_g1_29dof).
+launch:
+  name: falcon_dec_loco_sim
+  policy: falcon_dec_loco_g1_29dof
+  target: sim
+  scenario: ../scenarios/falcon_walk_fwd.yaml
+  monitor:
+    physics_dt: 0.005
+    decimation: 4
+    first_tick: 0
+    joints: 29
+    format: falcon
+    targets: [/rpl/action/lower, /rpl/action/upper]
+  nodes:
+    - name: scenario
+      bin: rpl-scenario
+      config: "{scenario}"
+      health: /rpl/scenario
+      role: scenario
+    - name: policy
+      bin: rpl-policy
+      config: ../policies/falcon_dec_loco_g1_29dof.yaml
+      health: /rpl/falcon_dec_loco_g1_29dof
+      set: [node.command_timing=stamped]
+      lockstep_set: [node.lockstep.wait_for_commands=true]
+    - name: bridge
+      bin: rpl-bridge
+      config: ../bridge/g1_29dof_sim.yaml
+      health: /rpl/bridge
+      role: bridge
+      realtime_set: [bridge.lockstep.enabled=false]
+    - name: sim
+      bin: rpl-sim
+      config: ../sim/falcon_g1_29dof.yaml
+      health: /rpl/sim
+      role: sim
+      realtime_set: [sim.mode=realtime]
