@@ -105,7 +105,7 @@ pub struct Summary {
     pub domain_id: u16,
     /// Wall time of the run (s).
     pub wall_time: f64,
-    /// Sim seconds per wall second.
+    /// Sim seconds per wall second, from the first LowState to the end of the run.
     pub real_time_factor: f64,
     /// What the monitor saw: sim time, rows, fall, motion, tracking, timing.
     #[serde(flatten)]

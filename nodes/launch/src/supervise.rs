@@ -74,6 +74,15 @@ impl Proc {
     pub fn log_tail(&self, n: usize) -> String {
         tail(&self.log, n)
     }
+
+    /// Why it failed, from its log: the error a `main` returned (`Error: ...` and its causes,
+    /// without a backtrace), else the last `n` lines.
+    pub fn log_error(&self, n: usize) -> String {
+        let text = std::fs::read(&self.log)
+            .map(|b| String::from_utf8_lossy(&b).into_owned())
+            .unwrap_or_default();
+        error_excerpt(&text, n)
+    }
 }
 
 /// Stops `procs` in the given order: SIGTERM to each, wait up to `grace` for it, SIGKILL if it
@@ -124,6 +133,21 @@ pub fn tail(path: &Path, n: usize) -> String {
     let text =
         std::fs::read(path).map(|b| String::from_utf8_lossy(&b).into_owned()).unwrap_or_default();
     let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// The `Error: ...` block of an anyhow `main` (up to its backtrace), else the last `n` lines.
+pub fn error_excerpt(text: &str, n: usize) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    if let Some(start) = lines.iter().rposition(|l| l.starts_with("Error: ")) {
+        let block: Vec<&str> = lines[start..]
+            .iter()
+            .take_while(|l| !l.trim_start().starts_with("Stack backtrace"))
+            .take(n.max(1))
+            .copied()
+            .collect();
+        return block.join("\n").trim_end().to_string();
+    }
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
@@ -249,6 +273,16 @@ mod tests {
         assert_eq!(describe(polite.poll().expect("stopped")), "killed by signal 15 (SIGTERM)");
         assert_eq!(describe(stubborn.poll().expect("killed")), "killed by signal 9 (SIGKILL)");
         assert_eq!(notes, vec!["stubborn did not stop in 0.3 s: killed".to_string()]);
+    }
+
+    #[test]
+    fn the_error_of_a_main_is_picked_out_of_its_log() {
+        let log = "INFO started\nError: sim.timestep: must be > 0\n\nCaused by:\n    bad\n\nStack backtrace:\n   0: main\n";
+        assert_eq!(
+            error_excerpt(log, 8),
+            "Error: sim.timestep: must be > 0\n\nCaused by:\n    bad"
+        );
+        assert_eq!(error_excerpt("a\nb\nc", 2), "b\nc");
     }
 
     #[test]

@@ -44,7 +44,8 @@ pub struct LockstepConfig {
     /// (counted and reported as a lockstep timeout).
     #[serde(default = "default_timeout")]
     pub timeout: f64,
-    /// Wall seconds to wait for a controller (a LowCmd writer and a LowState reader) at start.
+    /// Wall seconds to wait for a controller (a LowCmd writer and a LowState reader) at start
+    /// (also in real time with `wait_for_controller`).
     #[serde(default = "default_start_timeout")]
     pub start_timeout: f64,
 }
@@ -197,6 +198,12 @@ pub struct SimConfig {
     /// Lockstep timing.
     #[serde(default)]
     pub lockstep: LockstepConfig,
+    /// Real time: start stepping only once a controller is there (a LowCmd writer and a
+    /// LowState reader, waiting at most `lockstep.start_timeout`), so the robot does not fall
+    /// while the graph is still discovering itself. `false` starts at once, like a robot that
+    /// streams its state whether or not anyone listens. Lockstep always waits.
+    #[serde(default = "yes")]
+    pub wait_for_controller: bool,
     /// Stop after this much sim time (s); absent = run until stopped.
     #[serde(default)]
     pub duration: Option<f64>,
@@ -205,6 +212,9 @@ pub struct SimConfig {
     pub topics: Topics,
 }
 
+fn yes() -> bool {
+    true
+}
 fn default_mode_machine() -> u8 {
     5
 }

@@ -29,6 +29,7 @@ fn realtime_mode_is_paced_to_the_wall_clock() {
         .arg(repo().join("config/sim/falcon_g1_29dof.yaml"))
         .args(["--domain-id", &domain.to_string(), "--network", "loopback", "--log", "warn"])
         .args(["--set", "sim.mode=realtime", "--set", "sim.duration=2.0"])
+        .args(["--set", "sim.wait_for_controller=false"])
         .stdout(Stdio::null())
         .spawn()
         .expect("start rpl-sim");

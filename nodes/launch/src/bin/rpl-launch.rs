@@ -157,6 +157,8 @@ struct Watch {
     bridge: Option<BridgeSeen>,
     bridge_state: Option<u8>,
     started: Instant,
+    /// When the first LowState arrived (the run proper, after start-up).
+    first_state: Option<Instant>,
     csv_error: Option<String>,
 }
 
@@ -167,6 +169,7 @@ fn secs(t: Option<Time>) -> Option<f64> {
 impl Watch {
     fn drain(&mut self, io: &mut Topics) {
         while let Some((s, info)) = io.lowstate.take() {
+            self.first_state.get_or_insert_with(Instant::now);
             let q: Vec<f32> = s.motor_state.iter().map(|m| m.q).collect();
             self.monitor.lowstate(s.tick, &q, secs(info.source_time));
         }
@@ -386,6 +389,7 @@ fn run() -> anyhow::Result<ExitCode> {
         bridge: None,
         bridge_state: None,
         started: Instant::now(),
+        first_state: None,
         csv_error: None,
     };
     let say = |s: &str| {
@@ -514,6 +518,7 @@ fn run() -> anyhow::Result<ExitCode> {
         }
     }
 
+    let run_end = Instant::now();
     // Wind down: reach a safe state first, then stop everything, last started first.
     let mut notes = Vec::new();
     let mut safe_state = None;
@@ -578,6 +583,7 @@ fn run() -> anyhow::Result<ExitCode> {
     }
 
     let wall = w.started.elapsed().as_secs_f64();
+    let running = w.first_state.map_or(0.0, |t| run_end.saturating_duration_since(t).as_secs_f64());
     let observed = w.monitor.observed();
     let nodes: Vec<NodeEnd> = commands
         .iter()
@@ -604,7 +610,7 @@ fn run() -> anyhow::Result<ExitCode> {
     dropped.total = dropped.monitor_lowstate_gaps
         + dropped.rows_incomplete
         + dropped.by_node.values().flat_map(|m| m.values()).sum::<u64>();
-    let failure_log = failure.as_ref().and_then(|f| f.node).map(|i| procs[i].log_tail(8));
+    let failure_log = failure.as_ref().and_then(|f| f.node).map(|i| procs[i].log_error(12));
     let outcome = if failure.is_some() {
         Outcome::Failed
     } else if interrupted {
@@ -627,7 +633,7 @@ fn run() -> anyhow::Result<ExitCode> {
         pace: pace.into(),
         domain_id,
         wall_time: wall,
-        real_time_factor: observed.sim_time / wall.max(1e-9),
+        real_time_factor: observed.sim_time / running.max(1e-9),
         observed,
         dropped,
         bridge: w.bridge.clone(),

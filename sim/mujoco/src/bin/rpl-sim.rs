@@ -154,14 +154,14 @@ fn done(sim: &Sim) -> bool {
     sim.config().duration.is_some_and(|d| sim.world().time() >= d - 1e-9)
 }
 
-/// The lockstep contract: publish LowState for tick k, wait (bounded) for the next LowCmd,
-/// apply it to physics step k+1, repeat.
-fn lockstep(
+/// Waits for a controller (a LowCmd writer and a LowState reader), then lets the match settle.
+/// Returns false on shutdown.
+fn wait_for_controller(
     node: &mut RplNode,
     sim: &mut Sim,
     io: &mut Io,
     stats: &mut Stats,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<bool> {
     let cfg = sim.config().lockstep.clone();
     let topics = sim.config().topics.clone();
     // Wait for a controller: a LowCmd writer and a LowState reader.
@@ -182,16 +182,31 @@ fn lockstep(
         }
         let c = counters(sim, io, stats);
         if node.wait(&mut io.waiter, Some(Duration::from_millis(50)), &c)? == Wake::Shutdown {
-            return Ok(());
+            return Ok(false);
         }
         drain_commands(sim, io);
     }
     // Let the controller's side of the match settle before the first state goes out.
     let c = counters(sim, io, stats);
     if node.wait(&mut io.waiter, Some(Duration::from_millis(300)), &c)? == Wake::Shutdown {
-        return Ok(());
+        return Ok(false);
     }
     drain_commands(sim, io);
+    Ok(true)
+}
+
+/// The lockstep contract: publish LowState for tick k, wait (bounded) for the next LowCmd,
+/// apply it to physics step k+1, repeat.
+fn lockstep(
+    node: &mut RplNode,
+    sim: &mut Sim,
+    io: &mut Io,
+    stats: &mut Stats,
+) -> anyhow::Result<()> {
+    let cfg = sim.config().lockstep.clone();
+    if !wait_for_controller(node, sim, io, stats)? {
+        return Ok(());
+    }
     tracing::info!("controller found; lockstep running");
     let timeout = Duration::from_secs_f64(cfg.timeout);
     publish(sim, io, stats);
@@ -229,6 +244,12 @@ fn realtime(
     io: &mut Io,
     stats: &mut Stats,
 ) -> anyhow::Result<()> {
+    if sim.config().wait_for_controller {
+        if !wait_for_controller(node, sim, io, stats)? {
+            return Ok(());
+        }
+        tracing::info!("controller found; real time running");
+    }
     let dt = Duration::from_secs_f64(sim.config().timestep);
     let start = Instant::now();
     publish(sim, io, stats);

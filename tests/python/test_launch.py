@@ -1,0 +1,241 @@
+"""The whole stack from outside: `rpl-launch` starts the sim, the PD bridge, a policy and the
+scenario node as separate processes over DDS, and what comes out is checked against the shared
+reference rollouts of the original Python deploy logic.
+
+- Lockstep: the FALCON stand / walk_fwd / walk_bwd / arms_stand scenarios and the unitree vx 0.5
+  scenario reproduce the reference trajectories (no fall, pelvis xy within 2 cm at the end,
+  joint angles within 0.02 rad RMS), in the reference CSV layout.
+- The same run twice gives byte-identical trajectory files.
+- Real time: the same scenarios do not fall, and the summary reports the control-loop timing.
+- Killing any one node mid-run ends in a safe state and a failed run naming the node; killing the
+  launcher itself leaves no node behind.
+"""
+
+import csv
+import itertools
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, bin_dir
+
+ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
+FALCON_REF = ASSETS / "reference" / "falcon"
+UNITREE_REF = ASSETS / "reference" / "unitree_g1_12dof"
+_domains = itertools.count(180 + os.getpid() % 20)
+
+# (profile, scenario, reference CSV)
+CASES = {
+    "falcon_stand": ("falcon_sim", "falcon_stand", FALCON_REF / "ref_falcon_stand.csv"),
+    "falcon_walk_fwd": ("falcon_sim", "falcon_walk_fwd", FALCON_REF / "ref_falcon_walk_fwd.csv"),
+    "falcon_walk_bwd": ("falcon_sim", "falcon_walk_bwd", FALCON_REF / "ref_falcon_walk_bwd.csv"),
+    "falcon_arms_stand": ("falcon_sim", "falcon_arms_stand", FALCON_REF / "ref_falcon_arms_stand.csv"),
+    "unitree_vx05": ("unitree_sim", "unitree_walk_vx05", UNITREE_REF / "ref_traj_vx0.5_onnx.csv"),
+}
+BASE = {"t", "step", "base_x", "base_y", "base_z", "base_qw", "base_qx", "base_qy", "base_qz",
+        "quat_w", "quat_x", "quat_y", "quat_z"}
+
+
+def launch_cmd(run_dir, *args):
+    return [str(bin_dir() / "rpl-launch"), "--run-dir", str(run_dir), "--domain-id", str(next(_domains)),
+            "--bin-dir", str(bin_dir()), *args]
+
+
+def launch(run_dir, *args, timeout=600):
+    """Runs rpl-launch to its end; returns (exit code, summary, stdout + stderr)."""
+    p = subprocess.run(launch_cmd(run_dir, *args), capture_output=True, text=True, timeout=timeout)
+    out = p.stdout + p.stderr
+    path = Path(run_dir) / "summary.json"
+    assert path.exists(), f"no summary.json (exit {p.returncode}):\n{out[-4000:]}"
+    return p.returncode, json.loads(path.read_text()), out
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header = rows[0]
+    data = np.array([[float(x) for x in r] for r in rows[1:] if r], dtype=float)
+    return header, data
+
+
+_lockstep_runs = {}
+
+
+def lockstep_run(case, tmp_root):
+    """One lockstep run per case per session (the determinism test reruns one)."""
+    if case not in _lockstep_runs:
+        profile, scenario, _ = CASES[case]
+        run_dir = tmp_root / f"lockstep-{case}"
+        _lockstep_runs[case] = (run_dir, *launch(run_dir, "--profile", profile, "--scenario", scenario))
+    return _lockstep_runs[case]
+
+
+@pytest.fixture(scope="session")
+def tmp_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("launch")
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_lockstep_runs_reproduce_the_reference(case, tmp_root):
+    run_dir, code, summary, out = lockstep_run(case, tmp_root)
+    assert code == 0, out[-4000:]
+    assert summary["outcome"] == "completed" and not summary["fell"], summary
+    assert summary["pace"] == "lockstep"
+    assert summary["dropped"]["total"] == 0, summary["dropped"]
+    ref_header, ref = read_csv(CASES[case][2])
+    header, got = read_csv(run_dir / "trajectory.csv")
+    assert header == ref_header, "trajectory.csv has the reference columns"
+    t = header.index("t")
+    # Rows are control steps from t = 0; the run also logs the state at the very end.
+    n = len(ref)
+    assert len(got) >= n, f"{len(got)} rows, reference {n}"
+    assert np.abs(got[:n, t] - ref[:, t]).max() < 1e-9, "rows at the reference times"
+    x, y = header.index("base_x"), header.index("base_y")
+    dxy = float(np.hypot(*(got[n - 1, [x, y]] - ref[n - 1, [x, y]])))
+    assert dxy < 0.02, f"pelvis {dxy:.4f} m from the reference at the end"
+    joints = [i for i, h in enumerate(header) if h not in BASE]
+    rms = float(np.sqrt(np.mean((got[:n, joints] - ref[:, joints]) ** 2)))
+    assert rms < 0.02, f"joint angles {rms:.4f} rad RMS from the reference"
+    assert summary["rows"] == len(got) and summary["control_steps"] >= n - 1
+    print(f"{case}: end |dxy| {dxy:.2e} m, joints {rms:.2e} rad RMS, "
+          f"{summary['motion']['fwd']:.2f} m forward, wall {summary['wall_time']:.1f} s")
+
+
+def test_the_same_run_twice_gives_identical_trajectories(tmp_root):
+    first_dir, code, _, out = lockstep_run("falcon_arms_stand", tmp_root)
+    assert code == 0, out[-4000:]
+    again = tmp_root / "again-falcon_arms_stand"
+    code, summary, out = launch(again, "--profile", "falcon_sim", "--scenario", "falcon_arms_stand")
+    assert code == 0, out[-4000:]
+    a = (first_dir / "trajectory.csv").read_bytes()
+    b = (again / "trajectory.csv").read_bytes()
+    assert len(a) > 10_000 and a == b, "lockstep runs are reproducible bit for bit"
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_realtime_runs_do_not_fall_and_report_timing(case, tmp_root):
+    profile, scenario, _ = CASES[case]
+    run_dir = tmp_root / f"realtime-{case}"
+    code, summary, out = launch(run_dir, "--profile", profile, "--scenario", scenario, "--realtime")
+    assert code == 0, out[-4000:]
+    assert summary["pace"] == "realtime" and summary["outcome"] == "completed"
+    assert not summary["fell"], summary["motion"]
+    timing = summary["timing"]
+    # The policy runs at its 50 Hz control rate on the wall clock, and the latencies of the
+    # control path are measured.
+    assert 15.0 < timing["policy_period_mean_ms"] < 25.0, timing
+    for k in ("state_to_action_ms", "state_to_lowcmd_ms"):
+        assert timing[k]["n"] > 0.8 * summary["control_steps"] and 0 < timing[k]["p50"] <= timing[k]["p99"], timing
+    assert timing["policy_jitter_p99_ms"] >= 0
+    assert 0.8 < summary["real_time_factor"] < 1.1, summary["real_time_factor"]
+    if summary["scenario"] != "falcon_stand" and "walk" in summary["scenario"]:
+        assert abs(summary["motion"]["fwd"]) > 2.0, "it walked"
+
+
+def _wait_rows(run_dir, rows, proc, timeout=120):
+    path = Path(run_dir) / "trajectory.csv"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, "the launcher ended early"
+        if path.exists() and path.read_text().count("\n") > rows:
+            return
+        time.sleep(0.1)
+    pytest.fail(f"fewer than {rows} rows in {timeout} s")
+
+
+def _pids(stderr_lines):
+    pids = {}
+    for line in stderr_lines:
+        m = re.search(r"rpl-launch: (\w+) ready \(pid (\d+)\)", line)
+        if m:
+            pids[m.group(1)] = int(m.group(2))
+    return pids
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie not yet reaped by its parent counts as gone.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("victim,safe", [
+    ("policy", "bridge damping"), ("scenario", "bridge damping"), ("sim", "bridge damping"),
+    ("bridge", "sim stopped"),
+])
+def test_killing_a_node_fails_the_run_in_a_safe_state(victim, safe, tmp_root):
+    run_dir = tmp_root / f"kill-{victim}"
+    log = open(tmp_root / f"kill-{victim}.stderr", "w+")
+    p = subprocess.Popen(launch_cmd(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_walk_fwd"),
+                         stdout=subprocess.PIPE, stderr=log, text=True)
+    try:
+        _wait_rows(run_dir, 100, p)
+        log.seek(0)
+        pids = _pids(log.readlines())
+        assert set(pids) == {"scenario", "policy", "bridge", "sim"}, pids
+        os.kill(pids[victim], signal.SIGKILL)
+        out, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 1, out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["outcome"] == "failed"
+    assert summary["failure"] == f"node {victim} killed by signal 9 (SIGKILL)", summary["failure"]
+    assert summary["safe_state"].startswith(safe), summary["safe_state"]
+    assert not summary["fell"], "stopped before anything bad happened"
+    if safe == "bridge damping":
+        assert summary["bridge"]["state"] == "DAMPING"
+    assert 1.9 < summary["sim_time"] < 10.0
+    time.sleep(0.2)
+    assert not [n for n, pid in pids.items() if _alive(pid)], "no node left running"
+
+
+def test_a_killed_launcher_leaves_no_orphans(tmp_root):
+    run_dir = tmp_root / "kill-launcher"
+    log = open(tmp_root / "kill-launcher.stderr", "w+")
+    p = subprocess.Popen(launch_cmd(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_walk_fwd"),
+                         stdout=subprocess.DEVNULL, stderr=log)
+    try:
+        _wait_rows(run_dir, 50, p)
+        log.seek(0)
+        pids = _pids(log.readlines())
+        assert len(pids) == 4, pids
+        p.kill()
+        p.wait()
+    finally:
+        if p.poll() is None:
+            p.kill()
+    end = time.monotonic() + 10
+    while time.monotonic() < end and any(_alive(pid) for pid in pids.values()):
+        time.sleep(0.1)
+    assert not [n for n, pid in pids.items() if _alive(pid)], "nodes outlived the launcher"
+
+
+def test_bad_options_are_named(tmp_root):
+    p = subprocess.run(launch_cmd(tmp_root / "bad", "--scenario", "no_such_scenario"),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "no_such_scenario" in p.stderr and "falcon_walk_fwd" in p.stderr, p.stderr
+    p = subprocess.run(launch_cmd(tmp_root / "bad", "--set", "nosuchnode:a=1"),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "no node named nosuchnode" in p.stderr, p.stderr
+    p = subprocess.run(launch_cmd(tmp_root / "bad", "--set", "sim:sim.timestep=-1"),
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "sim" in p.stdout, p.stdout
+    summary = json.loads((tmp_root / "bad" / "summary.json").read_text())
+    assert summary["failure"].startswith("node sim exited with status"), summary
+    assert "timestep" in summary["failure_log"], summary["failure_log"]
