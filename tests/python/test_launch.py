@@ -239,3 +239,42 @@ def test_bad_options_are_named(tmp_root):
     summary = json.loads((tmp_root / "bad" / "summary.json").read_text())
     assert summary["failure"].startswith("node sim exited with status"), summary
     assert "timestep" in summary["failure_log"], summary["failure_log"]
+
+
+def test_robot_profile_ends_through_damping(tmp_root):
+    """The robot graph (policy + bridge, wall clock, no sim node of its own) against the sim
+    standing in for the G1: a user's Ctrl-C ends the run through bridge damping, not by cutting
+    the LowCmd stream."""
+    domain = next(_domains)
+    net = ["--network", "loopback", "--domain-id", str(domain)]
+    robot = subprocess.Popen([str(bin_dir() / "rpl-sim"), "--config", str(REPO / "config/sim/falcon_g1_29dof.yaml"),
+                              *net, "--set", "sim.mode=realtime"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    run_dir = tmp_root / "robot"
+    log = open(tmp_root / "robot.stderr", "w+")
+    cmd = [str(bin_dir() / "rpl-launch"), "--run-dir", str(run_dir), "--bin-dir", str(bin_dir()),
+           "--profile", "falcon_robot", *net]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+    try:
+        end = time.monotonic() + 60
+        while time.monotonic() < end:
+            log.seek(0)
+            if "bridge ready" in log.read():
+                break
+            assert p.poll() is None, "the launcher ended early"
+            time.sleep(0.1)
+        time.sleep(2.0)
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+    finally:
+        for q in (p, robot):
+            if q.poll() is None:
+                q.kill()
+                q.wait()
+    assert p.returncode == 0, out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["target"] == "robot" and summary["outcome"] == "completed", summary
+    assert summary["safe_state"] == "bridge damping (damp requested: rpl-launch: stopped by the user)"
+    assert summary["control_steps"] > 20, "the policy ran on the robot's state"
+    assert summary["rows"] > 20 and summary["dropped"]["monitor_lowstate_gaps"] < 5
+    assert [n["name"] for n in summary["nodes"]] == ["policy", "bridge"], "no scenario, no sim node"

@@ -389,7 +389,8 @@ impl Monitor {
     pub fn lowstate(&mut self, tick: u32, q: &[f32], src: Option<f64>) {
         match self.last_tick {
             Some(last) if tick > last + 1 => self.gaps += u64::from(tick - last - 1),
-            None if tick > 0 => self.gaps += u64::from(tick),
+            // A sim run starts at tick 0; a robot streams from before the launcher joined.
+            None if tick > 0 && self.expect_pelvis => self.gaps += u64::from(tick),
             _ => {}
         }
         self.last_tick = Some(self.last_tick.map_or(tick, |l| l.max(tick)));

@@ -145,21 +145,31 @@ impl Summary {
         if let Some(st) = &self.safe_state {
             let _ = writeln!(s, "  safe state: {st}");
         }
-        let _ = writeln!(
-            s,
-            "  {:.2} s sim in {:.1} s wall ({:.2}x real time), {} control steps, {} trajectory rows",
-            o.sim_time, self.wall_time, self.real_time_factor, o.control_steps, o.rows
-        );
+        if self.target == "sim" {
+            let _ = writeln!(
+                s,
+                "  {:.2} s sim in {:.1} s wall ({:.2}x real time), {} control steps, {} trajectory rows",
+                o.sim_time, self.wall_time, self.real_time_factor, o.control_steps, o.rows
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "  {:.1} s, {} policy steps, {} trajectory rows (joints only: no ground truth on the robot)",
+                self.wall_time, o.control_steps, o.rows
+            );
+        }
         let m = &o.motion;
         let fall = match o.fell_t {
             Some(t) => format!("FELL at {t:.2} s"),
             None => "no fall".into(),
         };
-        let _ = writeln!(
-            s,
-            "  moved {:.2} m forward, {:.2} m left (path {:.2} m), yaw {:+.2} rad; pelvis z mean {:.3} m, min {:.3} m; {fall}",
-            m.fwd, m.lat, m.path, m.yaw_change, m.mean_z, m.min_z
-        );
+        if self.target == "sim" {
+            let _ = writeln!(
+                s,
+                "  moved {:.2} m forward, {:.2} m left (path {:.2} m), yaw {:+.2} rad; pelvis z mean {:.3} m, min {:.3} m; {fall}",
+                m.fwd, m.lat, m.path, m.yaw_change, m.mean_z, m.min_z
+            );
+        }
         let t = &o.tracking;
         if t.walk_samples > 0 {
             let _ = writeln!(

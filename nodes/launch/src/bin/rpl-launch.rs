@@ -504,16 +504,23 @@ fn run() -> anyhow::Result<ExitCode> {
             }
             if !args.quiet && now.duration_since(last_progress) >= Duration::from_secs(2) {
                 last_progress = now;
-                let p = w.monitor.last_pelvis().unwrap_or_default();
-                let total = duration.map_or(String::new(), |d| format!("/{d:.1}"));
-                eprintln!(
-                    "rpl-launch: [{t:6.2}{total} s sim, {:5.1} s wall] pelvis x {:+.2} y {:+.2} z {:.3} m, bridge {}",
-                    w.started.elapsed().as_secs_f64(),
-                    p.position[0],
-                    p.position[1],
-                    p.position[2],
-                    w.bridge.as_ref().map_or("?", |b| b.state.as_str())
-                );
+                let bridge = w.bridge.as_ref().map_or("?", |b| b.state.as_str());
+                let wall = w.started.elapsed().as_secs_f64();
+                if sim {
+                    let p = w.monitor.last_pelvis().unwrap_or_default();
+                    let total = duration.map_or(String::new(), |d| format!("/{d:.1}"));
+                    eprintln!(
+                        "rpl-launch: [{t:6.2}{total} s sim, {wall:5.1} s wall] pelvis x {:+.2} y {:+.2} z {:.3} m, bridge {bridge}",
+                        p.position[0], p.position[1], p.position[2],
+                    );
+                } else {
+                    let o = w.monitor.observed();
+                    eprintln!(
+                        "rpl-launch: [{wall:6.1} s] LowState tick {}, {} policy steps, bridge {bridge}",
+                        o.last_tick.map_or("-".into(), |t| t.to_string()),
+                        o.control_steps,
+                    );
+                }
             }
         }
     }
@@ -522,8 +529,14 @@ fn run() -> anyhow::Result<ExitCode> {
     // Wind down: reach a safe state first, then stop everything, last started first.
     let mut notes = Vec::new();
     let mut safe_state = None;
+    // On the robot every end goes through damping (a stopped bridge would leave the motors with
+    // its last command); in the sim only a failure does.
+    let user_stop = !sim && interrupted && failure.is_none();
     if let Some(f) = &failure {
         say(&format!("run failed: {}", f.reason));
+    }
+    if failure.is_some() || user_stop {
+        let why = failure.as_ref().map_or("stopped by the user".to_string(), |f| f.reason.clone());
         let bridge = commands.iter().position(|c| c.role == Role::Bridge);
         let bridge_alive =
             bridge.is_some_and(|b| procs.get_mut(b).is_some_and(|p| p.poll().is_none()));
@@ -531,14 +544,15 @@ fn run() -> anyhow::Result<ExitCode> {
             let req = BridgeRequest {
                 header: Header::new(node.clock().now(), ""),
                 request: BridgeRequest::REQUEST_DAMP,
-                reason: format!("rpl-launch: {}", f.reason),
+                reason: format!("rpl-launch: {why}"),
             };
             if let Err(e) = io.request.publish(req) {
                 notes.push(format!("damping request not sent: {e}"));
             }
+            // Not node.wait: after Ctrl-C it returns at once.
             let deadline = Instant::now() + Duration::from_secs(3);
             while w.bridge_state != Some(BridgeStatus::STATE_DAMPING) && Instant::now() < deadline {
-                node.wait(&mut waiter, Some(Duration::from_millis(50)), &[])?;
+                std::thread::sleep(Duration::from_millis(20));
                 w.drain(&mut io);
             }
             safe_state = Some(if w.bridge_state == Some(BridgeStatus::STATE_DAMPING) {
@@ -554,7 +568,7 @@ fn run() -> anyhow::Result<ExitCode> {
                     .into(),
             );
         }
-        if !sim && bridge_alive {
+        if !sim && bridge_alive && !user_stop {
             say("the bridge keeps the robot in damping; press Ctrl-C to stop it");
             while node.wait(&mut waiter, Some(Duration::from_millis(200)), &[])? != Wake::Shutdown {
                 w.drain(&mut io);
@@ -574,7 +588,7 @@ fn run() -> anyhow::Result<ExitCode> {
     // Final heartbeats and rows still in flight.
     let settle = Instant::now() + Duration::from_millis(300);
     while Instant::now() < settle {
-        node.wait(&mut waiter, Some(Duration::from_millis(50)), &[])?;
+        std::thread::sleep(Duration::from_millis(20));
         w.drain(&mut io);
     }
     w.csv.flush()?;
@@ -613,7 +627,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let failure_log = failure.as_ref().and_then(|f| f.node).map(|i| procs[i].log_error(12));
     let outcome = if failure.is_some() {
         Outcome::Failed
-    } else if interrupted {
+    } else if interrupted && !user_stop {
         Outcome::Interrupted
     } else {
         Outcome::Completed
