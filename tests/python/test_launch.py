@@ -278,3 +278,20 @@ def test_robot_profile_ends_through_damping(tmp_root):
     assert summary["control_steps"] > 20, "the policy ran on the robot's state"
     assert summary["rows"] > 20 and summary["dropped"]["monitor_lowstate_gaps"] < 5
     assert [n["name"] for n in summary["nodes"]] == ["policy", "bridge"], "no scenario, no sim node"
+
+
+def test_ros2_launch_files_name_existing_configs():
+    """The ROS 2 launch files (for users with ROS 2; no ROS here to run them) parse and every
+    config they start a node with exists."""
+    import ast
+    files = sorted((REPO / "launch_scripts" / "ros2").glob("*.launch.py"))
+    assert len(files) == 2
+    for f in files:
+        tree = ast.parse(f.read_text(), str(f))
+        names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+        assert "generate_launch_description" in names, f
+        configs = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+                   and n.value.endswith(".yaml")]
+        assert configs, f
+        for c in configs:
+            assert (REPO / "config" / c).is_file(), f"{f.name}: {c}"

@@ -14,7 +14,10 @@ use rpl_msgs::{
     rpl_msgs::{LocomotionCommand, UpperBodyCommand},
     std_msgs::Header,
 };
-use rpl_runtime::config::{KeyError, Validate};
+use rpl_runtime::{
+    RuntimeConfig,
+    config::{ConfigError, KeyError, Validate},
+};
 use serde::Deserialize;
 
 /// The G1 29-DoF joint names, by motor index.
@@ -144,6 +147,29 @@ fn d_period() -> f64 {
 }
 fn d_lead() -> f64 {
     0.1
+}
+
+/// A scenario file: the node's `runtime:` section and the `scenario:`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// DDS, clock, heartbeat of the scenario node.
+    #[serde(default)]
+    pub runtime: RuntimeConfig,
+    /// The scenario.
+    pub scenario: Scenario,
+}
+
+impl Validate for ScenarioFile {
+    fn validate(&self) -> Result<(), KeyError> {
+        self.runtime.validate().map_err(|e| e.under("runtime"))?;
+        self.scenario.validate().map_err(|e| e.under("scenario"))
+    }
+}
+
+/// Loads and checks a scenario file (`overrides` as `--set key=value`).
+pub fn load(path: &std::path::Path, overrides: &[String]) -> Result<ScenarioFile, ConfigError> {
+    rpl_runtime::config::load(path, overrides)
 }
 
 /// Motor index of `key`: a G1 joint name or a number.

@@ -709,19 +709,5 @@ fn node_end(
 }
 
 fn load_scenario(path: &Path) -> anyhow::Result<rpl_scenario::Scenario> {
-    /// The scenario file as the launcher reads it (the scenario node checks its own sections).
-    #[derive(serde::Deserialize)]
-    struct File {
-        #[serde(default)]
-        #[allow(dead_code)]
-        runtime: serde_yaml_ng::Value,
-        scenario: rpl_scenario::Scenario,
-    }
-    impl rpl_runtime::config::Validate for File {
-        fn validate(&self) -> Result<(), rpl_runtime::config::KeyError> {
-            self.scenario.validate().map_err(|e| e.under("scenario"))
-        }
-    }
-    let f: File = rpl_runtime::config::load(path, &[])?;
-    Ok(f.scenario)
+    Ok(rpl_scenario::load(path, &[])?.scenario)
 }

@@ -13,12 +13,8 @@ use rpl_msgs::{
     rosgraph_msgs::Clock,
     rpl_msgs::{LocomotionCommand, UpperBodyCommand},
 };
-use rpl_runtime::{
-    CommonArgs, Publisher, Qos, RplNode, RuntimeConfig, Wake,
-    config::{KeyError, Validate},
-};
-use rpl_scenario::Scenario;
-use serde::Deserialize;
+use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Wake};
+use rpl_scenario::{Scenario, ScenarioFile};
 
 #[derive(Parser)]
 #[command(name = "rpl-scenario", version, about = "publish a scripted scenario of commands")]
@@ -34,21 +30,6 @@ struct Args {
     republish: f64,
     #[command(flatten)]
     common: CommonArgs,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ScenarioFile {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-    scenario: Scenario,
-}
-
-impl Validate for ScenarioFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.scenario.validate().map_err(|e| e.under("scenario"))
-    }
 }
 
 struct Out {
