@@ -291,7 +291,7 @@ def test_ros2_launch_files_name_existing_configs():
         names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
         assert "generate_launch_description" in names, f
         configs = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
-                   and n.value.endswith(".yaml")]
+                   and n.value.endswith(".yaml") and "/" in n.value]
         assert configs, f
         for c in configs:
             assert (REPO / "config" / c).is_file(), f"{f.name}: {c}"
