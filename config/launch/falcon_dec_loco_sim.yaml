@@ -8,6 +8,7 @@ launch:
     physics_dt: 0.005
     decimation: 4
     first_tick: 0
+    start_height: 0.7842021823953048   # the sim config's initial pelvis height above the ground
     joints: 29
     format: falcon
     targets: [/rpl/action/lower, /rpl/action/upper]

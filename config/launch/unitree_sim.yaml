@@ -9,6 +9,7 @@ launch:
     physics_dt: 0.002
     decimation: 10
     first_tick: 10
+    start_height: 0.793   # the sim config's initial pelvis height above the ground
     joints: 12
     format: unitree_rl_gym
     targets: [/rpl/action/lower]

@@ -38,9 +38,15 @@ pub struct MonitorConfig {
     pub format: TrajectoryFormat,
     /// Target topics that together complete a control step (for the latencies).
     pub targets: Vec<String>,
-    /// Below this pelvis height (m) the robot has fallen.
+    /// Below this pelvis height (m) above the ground it started on, the robot has fallen.
     #[serde(default = "d_min_height")]
     pub fall_height: f64,
+    /// The pelvis height above the ground at the start (m), e.g. the sim's `initial.base_pos`
+    /// z: the starting ground is then the first pelvis z minus this (a terrain's spawn platform
+    /// need not be at z = 0). Absent: the ground is z = 0. On terrain that descends far below the
+    /// start (stairs down) the height test would misfire; the tilt test still holds.
+    #[serde(default)]
+    pub start_height: Option<f64>,
     /// Above this pelvis tilt (rad) the robot has fallen.
     #[serde(default = "d_max_tilt")]
     pub fall_tilt: f64,
@@ -81,6 +87,9 @@ impl MonitorConfig {
             if !(v.is_finite() && v > 0.0) {
                 return bad(k, "must be > 0");
             }
+        }
+        if self.start_height.is_some_and(|h| !(h.is_finite() && h > 0.0)) {
+            return bad("start_height", "must be > 0 m");
         }
         if !(self.settle.is_finite() && self.settle >= 0.0) {
             return bad("settle", "must be >= 0 s");
@@ -536,13 +545,15 @@ impl Monitor {
         self.motion.lat = -s * dx + c * dy;
         self.motion.yaw_change = self.yaw_unwrapped;
         let z = b.position[2];
+        let ground = self.cfg.start_height.map_or(0.0, |h| first.position[2] - h);
         self.sum_z += z;
         self.n_z += 1;
         self.motion.mean_z = self.sum_z / self.n_z as f64;
         self.motion.min_z = self.motion.min_z.min(z);
         let tilt = b.tilt();
         self.motion.max_tilt = self.motion.max_tilt.max(tilt);
-        if self.fell_t.is_none() && (z < self.cfg.fall_height || tilt > self.cfg.fall_tilt) {
+        if self.fell_t.is_none() && (z - ground < self.cfg.fall_height || tilt > self.cfg.fall_tilt)
+        {
             self.fell_t = Some(row.t);
         }
         let Some(cmd) = self.command_at(row.t) else { return };
@@ -693,6 +704,7 @@ mod tests {
             format: TrajectoryFormat::Falcon,
             targets: vec!["/a".into(), "/b".into()],
             fall_height: 0.4,
+            start_height: None,
             fall_tilt: 1.0,
             settle: 0.0,
         }
@@ -748,6 +760,15 @@ mod tests {
             m.pelvis(m.tick_time(k), at(0.0, z));
         }
         assert_eq!(m.observed().fell_t, Some(0.04));
+        // On a platform 0.5 m below z = 0, with the start height known, standing is no fall.
+        let mut c = cfg();
+        c.start_height = Some(0.75);
+        let mut m = Monitor::new(c, true).expect("monitor");
+        for (k, z) in [(0u32, 0.25), (4, 0.24), (8, -0.2)] {
+            m.lowstate(k, &[0.0; 2], None);
+            m.pelvis(m.tick_time(k), at(0.0, z));
+        }
+        assert_eq!(m.observed().fell_t, Some(0.04), "only the drop to -0.2 m is a fall");
         let mut m = Monitor::new(cfg(), true).expect("monitor");
         let tilted = |a: f64| Pelvis {
             position: [0.0, 0.0, 0.75],
