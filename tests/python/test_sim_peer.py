@@ -150,7 +150,8 @@ def test_garbage_on_lowcmd_never_crashes_the_sim():
     log = tempfile.TemporaryFile(mode="w+")
     sim = subprocess.Popen(
         [str(bin_dir() / "rpl-sim"), "--config", str(CONFIG), "--domain-id", str(domain), "--network", "loopback",
-         "--set", "sim.mode=realtime", "--set", "sim.duration=3.0", "--log-format", "json", "--log", "info"],
+         "--set", "sim.mode=realtime", "--set", "sim.wait_for_controller=false", "--set", "sim.duration=3.0",
+         "--log-format", "json", "--log", "info"],
         stdout=subprocess.DEVNULL, stderr=log, text=True)
     try:
         dp = DomainParticipant(domain)
