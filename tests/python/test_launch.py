@@ -5,6 +5,9 @@ reference rollouts of the original Python deploy logic.
 - Lockstep: the FALCON stand / walk_fwd / walk_bwd / arms_stand scenarios and the unitree vx 0.5
   scenario reproduce the reference trajectories (no fall, pelvis xy within 2 cm at the end,
   joint angles within 0.02 rad RMS), in the reference CSV layout.
+- Any scenario, not only those: a multi-segment tour (stand, walk, turn, side-step, back up,
+  crouch, wave) matches an independent Python deploy loop written from the policy's SPEC.md
+  (falcon_deploy.py: mujoco + onnxruntime) within the same bounds.
 - The same run twice gives byte-identical trajectory files.
 - Real time: the same scenarios do not fall, and the summary reports the control-loop timing.
 - Killing any one node mid-run ends in a safe state and a failed run naming the node; killing the
@@ -106,6 +109,23 @@ def test_lockstep_runs_reproduce_the_reference(case, tmp_root):
     assert summary["rows"] == len(got) and summary["control_steps"] >= n - 1
     print(f"{case}: end |dxy| {dxy:.2e} m, joints {rms:.2e} rad RMS, "
           f"{summary['motion']['fwd']:.2f} m forward, wall {summary['wall_time']:.1f} s")
+
+
+def test_any_scenario_matches_the_independent_deploy_loop(tmp_root):
+    import falcon_deploy
+    run_dir = tmp_root / "tour"
+    code, summary, out = launch(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_tour")
+    assert code == 0 and not summary["fell"], out[-4000:]
+    header, got = read_csv(run_dir / "trajectory.csv")
+    expected = falcon_deploy.run(ASSETS, REPO / "config/scenarios/falcon_tour.yaml")
+    assert got.shape == expected.shape, (got.shape, expected.shape)
+    assert np.abs(got[:, 0] - expected[:, 0]).max() < 1e-9
+    dxy = np.hypot(got[:, 1] - expected[:, 1], got[:, 2] - expected[:, 2])
+    rms = float(np.sqrt(np.mean((got[:, 8:] - expected[:, 8:]) ** 2)))
+    print(f"tour: end |dxy| {dxy[-1]:.2e} m (max {dxy.max():.2e}), joints {rms:.2e} rad RMS")
+    assert dxy[-1] < 0.02 and rms < 0.02
+    # The tour turns (> 1 rad), side-steps and walks back: it is not one of the reference cases.
+    assert abs(summary["motion"]["yaw_change"]) > 1.0
 
 
 def test_the_same_run_twice_gives_identical_trajectories(tmp_root):
