@@ -13,6 +13,13 @@ launch:
     format: falcon
     targets: [/rpl/action/lower, /rpl/action/upper]
   nodes:
+    - name: recorder
+      bin: rpl-record
+      config: ../recorder/sim.yaml
+      health: /rpl/recorder
+      role: recorder
+      args: [--output, "{run_dir}/recording.mcap"]
+      nice: 10            # yields the CPU to the control path under load
     - name: scenario
       bin: rpl-scenario
       config: "{scenario}"

@@ -14,6 +14,13 @@ launch:
     format: unitree_rl_gym
     targets: [/rpl/action/lower]
   nodes:
+    - name: recorder
+      bin: rpl-record
+      config: ../recorder/sim.yaml
+      health: /rpl/recorder
+      role: recorder
+      args: [--output, "{run_dir}/recording.mcap"]
+      nice: 10            # yields the CPU to the control path under load
     - name: scenario
       bin: rpl-scenario
       config: "{scenario}"

@@ -72,6 +72,24 @@ impl TypeDescription {
         walk(self, &mut out);
         out
     }
+
+    /// The schema text `ros2 bag record` stores for this type (MCAP encoding `ros2msg`): its
+    /// definition, then each dependency under a line of 80 `=` and `MSG: pkg/msg/Type`.
+    pub fn ros2msg_schema(&'static self) -> String {
+        let mut out = String::new();
+        for (i, d) in self.with_dependencies().into_iter().enumerate() {
+            if i > 0 {
+                out.push_str(&"=".repeat(80));
+                out.push('\n');
+                out.push_str(&format!("MSG: {}/{}\n", d.package, d.name));
+            }
+            out.push_str(d.definition);
+            if !d.definition.ends_with('\n') {
+                out.push('\n');
+            }
+        }
+        out
+    }
 }
 
 /// A ROS 2 message type: serde (de)serializable data with a name and a definition.

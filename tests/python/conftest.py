@@ -20,6 +20,18 @@ def bin_dir() -> Path:
     return target / "debug"
 
 
+def release_bin_dir() -> Path:
+    """Directory holding the release binaries (real-time runs are timed as users run them, not on
+    unoptimized builds; set by tests/run, else the cargo default)."""
+    if "RPL_RELEASE_BIN_DIR" in os.environ:
+        path = Path(os.environ["RPL_RELEASE_BIN_DIR"])
+    else:
+        path = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target")) / "release"
+    if not (path / "rpl-launch").exists():
+        pytest.fail(f"no release binaries in {path}: cargo build --release --bins (tests/run does)")
+    return path
+
+
 def rpl_bin() -> Path:
     path = bin_dir() / "rpl"
     if not path.exists():

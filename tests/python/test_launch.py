@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, bin_dir
+from conftest import REPO, bin_dir, release_bin_dir
 
 ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
 FALCON_REF = ASSETS / "reference" / "falcon"
@@ -46,14 +46,15 @@ BASE = {"t", "step", "base_x", "base_y", "base_z", "base_qw", "base_qx", "base_q
         "quat_w", "quat_x", "quat_y", "quat_z"}
 
 
-def launch_cmd(run_dir, *args):
-    return [str(bin_dir() / "rpl-launch"), "--run-dir", str(run_dir), "--domain-id", str(next(_domains)),
-            "--bin-dir", str(bin_dir()), *args]
+def launch_cmd(run_dir, *args, bins=None):
+    bins = bins or bin_dir()
+    return [str(bins / "rpl-launch"), "--run-dir", str(run_dir), "--domain-id", str(next(_domains)),
+            "--bin-dir", str(bins), *args]
 
 
-def launch(run_dir, *args, timeout=600):
+def launch(run_dir, *args, timeout=600, bins=None):
     """Runs rpl-launch to its end; returns (exit code, summary, stdout + stderr)."""
-    p = subprocess.run(launch_cmd(run_dir, *args), capture_output=True, text=True, timeout=timeout)
+    p = subprocess.run(launch_cmd(run_dir, *args, bins=bins), capture_output=True, text=True, timeout=timeout)
     out = p.stdout + p.stderr
     path = Path(run_dir) / "summary.json"
     assert path.exists(), f"no summary.json (exit {p.returncode}):\n{out[-4000:]}"
@@ -143,7 +144,8 @@ def test_the_same_run_twice_gives_identical_trajectories(tmp_root):
 def test_realtime_runs_do_not_fall_and_report_timing(case, tmp_root):
     profile, scenario, _ = CASES[case]
     run_dir = tmp_root / f"realtime-{case}"
-    code, summary, out = launch(run_dir, "--profile", profile, "--scenario", scenario, "--realtime")
+    code, summary, out = launch(run_dir, "--profile", profile, "--scenario", scenario, "--realtime",
+                                bins=release_bin_dir())
     assert code == 0, out[-4000:]
     assert summary["pace"] == "realtime" and summary["outcome"] == "completed"
     assert not summary["fell"], summary["motion"]
@@ -179,6 +181,25 @@ def _pids(stderr_lines):
     return pids
 
 
+def kill_mid_run(run_dir, victim, rows, stderr_path):
+    """Starts the default falcon walk, SIGKILLs node `victim` once `rows` trajectory rows exist and
+    lets the launcher end. Returns (launcher exit code, its stdout, the node pids)."""
+    log = open(stderr_path, "w+")
+    p = subprocess.Popen(launch_cmd(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_walk_fwd"),
+                         stdout=subprocess.PIPE, stderr=log, text=True)
+    try:
+        _wait_rows(run_dir, rows, p)
+        log.seek(0)
+        pids = _pids(log.readlines())
+        os.kill(pids[victim], signal.SIGKILL)
+        out, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return p.returncode, out, pids
+
+
 def _alive(pid):
     try:
         os.kill(pid, 0)
@@ -197,21 +218,9 @@ def _alive(pid):
 ])
 def test_killing_a_node_fails_the_run_in_a_safe_state(victim, safe, tmp_root):
     run_dir = tmp_root / f"kill-{victim}"
-    log = open(tmp_root / f"kill-{victim}.stderr", "w+")
-    p = subprocess.Popen(launch_cmd(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_walk_fwd"),
-                         stdout=subprocess.PIPE, stderr=log, text=True)
-    try:
-        _wait_rows(run_dir, 100, p)
-        log.seek(0)
-        pids = _pids(log.readlines())
-        assert set(pids) == {"scenario", "policy", "bridge", "sim"}, pids
-        os.kill(pids[victim], signal.SIGKILL)
-        out, _ = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    assert p.returncode == 1, out
+    code, out, pids = kill_mid_run(run_dir, victim, 100, tmp_root / f"kill-{victim}.stderr")
+    assert set(pids) == {"recorder", "scenario", "policy", "bridge", "sim"}, pids
+    assert code == 1, out
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["outcome"] == "failed"
     assert summary["failure"] == f"node {victim} killed by signal 9 (SIGKILL)", summary["failure"]
@@ -233,7 +242,7 @@ def test_a_killed_launcher_leaves_no_orphans(tmp_root):
         _wait_rows(run_dir, 50, p)
         log.seek(0)
         pids = _pids(log.readlines())
-        assert len(pids) == 4, pids
+        assert len(pids) == 5, pids
         p.kill()
         p.wait()
     finally:
@@ -297,7 +306,8 @@ def test_robot_profile_ends_through_damping(tmp_root):
     assert summary["safe_state"] == "bridge damping (damp requested: rpl-launch: stopped by the user)"
     assert summary["control_steps"] > 20, "the policy ran on the robot's state"
     assert summary["rows"] > 20 and summary["dropped"]["monitor_lowstate_gaps"] < 5
-    assert [n["name"] for n in summary["nodes"]] == ["policy", "bridge"], "no scenario, no sim node"
+    assert [n["name"] for n in summary["nodes"]] == ["recorder", "policy", "bridge"], "no scenario, no sim"
+    assert summary["recording"] == "recording.mcap"
 
 
 def test_ros2_launch_files_name_existing_configs():

@@ -31,6 +31,9 @@ pub enum Role {
     Bridge,
     /// The command source: its config is the scenario file.
     Scenario,
+    /// The recorder: started first, stopped last, left out with `--no-record`; `{run_dir}` in
+    /// its arguments is the run folder.
+    Recorder,
 }
 
 /// One node of a profile.
@@ -60,6 +63,10 @@ pub struct NodeSpec {
     /// Other arguments.
     #[serde(default)]
     pub args: Vec<String>,
+    /// Scheduling niceness of the node's process, at least (0..=19; e.g. the recorder runs at 10
+    /// so that it yields the CPU to the control path when the machine is loaded).
+    #[serde(default)]
+    pub nice: u8,
 }
 
 /// A launch profile (`launch:` section).
@@ -111,6 +118,12 @@ pub struct RunOptions {
     pub network: String,
     /// Extra `--set` overrides per node name: `name:key=value`.
     pub extra_sets: Vec<(String, String)>,
+    /// The run folder (`{run_dir}` in node arguments).
+    pub run_dir: PathBuf,
+    /// Leave the recorder out.
+    pub no_record: bool,
+    /// Arguments added to the recorder's (its metadata).
+    pub recorder_args: Vec<String>,
 }
 
 /// A node ready to spawn.
@@ -126,6 +139,8 @@ pub struct NodeCommand {
     pub health: String,
     /// Role.
     pub role: Role,
+    /// Niceness (at least) at spawn.
+    pub nice: u8,
 }
 
 impl Profile {
@@ -171,6 +186,9 @@ impl Profile {
                     return bad(format!("nodes[{i}]"), "overrides are KEY=VALUE");
                 }
             }
+            if n.nice > 19 {
+                return bad(format!("nodes[{i}].nice"), "niceness is 0..=19");
+            }
         }
         let sims = self.nodes.iter().filter(|n| n.role == Role::Sim).count();
         match (self.target, sims) {
@@ -200,6 +218,9 @@ impl Profile {
         }
         let mut out = Vec::new();
         for n in &self.nodes {
+            if n.role == Role::Recorder && run.no_record {
+                continue;
+            }
             let config = if n.config == "{scenario}" {
                 match &run.scenario {
                     Some(s) => s.clone(),
@@ -238,13 +259,18 @@ impl Profile {
                 args.push("--set".into());
                 args.push(s);
             }
-            args.extend(n.args.iter().cloned());
+            let run_dir = run.run_dir.display().to_string();
+            args.extend(n.args.iter().map(|a| a.replace("{run_dir}", &run_dir)));
+            if n.role == Role::Recorder {
+                args.extend(run.recorder_args.iter().cloned());
+            }
             out.push(NodeCommand {
                 name: n.name.clone(),
                 bin: n.bin.clone(),
                 args,
                 health: n.health.clone(),
                 role: n.role,
+                nice: n.nice,
             });
         }
         Ok(out)
@@ -263,6 +289,7 @@ launch:
   scenario: ../scenarios/x.yaml
   monitor: {physics_dt: 0.005, decimation: 4, joints: 29, format: falcon, targets: [/a]}
   nodes:
+    - {name: recorder, bin: rpl-record, config: r.yaml, health: /rpl/recorder, role: recorder, args: [--output, "{run_dir}/recording.mcap"]}
     - {name: scenario, bin: rpl-scenario, config: "{scenario}", health: /rpl/scenario, role: scenario}
     - {name: policy, bin: rpl-policy, config: p.yaml, health: /rpl/p, set: [a=1], lockstep_set: [b=2], realtime_set: [c=3]}
     - {name: sim, bin: rpl-sim, config: s.yaml, health: /rpl/sim, role: sim}
@@ -281,6 +308,9 @@ launch:
             domain_id: 7,
             network: "loopback".into(),
             extra_sets: vec![("sim".into(), "sim.seed=3".into())],
+            run_dir: "/runs/r1".into(),
+            no_record: false,
+            recorder_args: vec!["--meta".into(), "policy=falcon".into()],
         }
     }
 
@@ -291,8 +321,11 @@ launch:
         let c = p.commands(Path::new("/cfg/launch"), &run()).expect("commands");
         assert_eq!(
             c.iter().map(|n| n.name.as_str()).collect::<Vec<_>>(),
-            ["scenario", "policy", "sim"]
+            ["recorder", "scenario", "policy", "sim"]
         );
+        let rec = c[0].args.join(" ");
+        assert!(rec.ends_with("--output /runs/r1/recording.mcap --meta policy=falcon"), "{rec}");
+        let c = c[1..].to_vec();
         assert_eq!(c[0].args[1], "scen.yaml");
         let policy = c[1].args.join(" ");
         assert!(policy.starts_with(
@@ -303,23 +336,23 @@ launch:
         assert!(sim.ends_with("--set sim.duration=2.5 --set sim.seed=3"), "{sim}");
         let rt =
             p.commands(Path::new("."), &RunOptions { pace: Pace::Realtime, ..run() }).expect("rt");
-        assert!(rt[1].args.join(" ").contains("--set a=1 --set c=3"));
+        assert!(rt[2].args.join(" ").contains("--set a=1 --set c=3"));
     }
 
     #[test]
-    fn no_scenario_leaves_the_command_source_out() {
+    fn no_scenario_or_no_record_leaves_the_node_out() {
         let c = profile()
-            .commands(Path::new("."), &RunOptions { scenario: None, ..run() })
+            .commands(Path::new("."), &RunOptions { scenario: None, no_record: true, ..run() })
             .expect("commands");
-        assert_eq!(c.len(), 2);
+        assert_eq!(c.iter().map(|n| n.name.as_str()).collect::<Vec<_>>(), ["policy", "sim"]);
     }
 
     #[test]
     fn bad_profiles_name_the_key() {
         let mut p = profile();
-        p.nodes[1].name = "sim".into();
+        p.nodes[2].name = "sim".into();
         assert!(
-            matches!(p.check(), Err(LaunchError::Config { key, .. }) if key == "nodes[2].name")
+            matches!(p.check(), Err(LaunchError::Config { key, .. }) if key == "nodes[3].name")
         );
         let mut p = profile();
         p.target = Target::Robot;
@@ -338,7 +371,7 @@ launch:
         std::fs::write(&path, bad).expect("write");
         let e = Profile::load(&path).expect_err("unknown key");
         assert!(
-            e.to_string().contains("launch.nodes[2]") && e.to_string().contains("colour"),
+            e.to_string().contains("launch.nodes[3]") && e.to_string().contains("colour"),
             "{e}"
         );
     }

@@ -76,7 +76,7 @@ pub struct Dropped {
 pub fn is_drop_counter(name: &str) -> bool {
     ["rejected", "undecodable", "stale", "refused", "bad_", "failures", "failed", "timeouts"]
         .iter()
-        .chain(&["timed_out", "overruns", "dropped", "malformed"])
+        .chain(&["timed_out", "overruns", "dropped", "malformed", "errors"])
         .any(|k| name.contains(k))
 }
 
@@ -114,6 +114,8 @@ pub struct Summary {
     pub dropped: Dropped,
     /// The bridge.
     pub bridge: Option<BridgeSeen>,
+    /// The MCAP recording in the run folder, if any.
+    pub recording: Option<String>,
     /// The nodes.
     pub nodes: Vec<NodeEnd>,
     /// Launcher notes (e.g. a node that had to be killed).
@@ -207,6 +209,9 @@ impl Summary {
         if let Some(b) = &self.bridge {
             let _ = writeln!(s, "  bridge: {} ({})", b.state, b.reason);
         }
+        if let Some(r) = &self.recording {
+            let _ = writeln!(s, "  recording: {r}");
+        }
         for n in &self.notes {
             let _ = writeln!(s, "  note: {n}");
         }
@@ -220,7 +225,13 @@ mod tests {
 
     #[test]
     fn drop_counters_are_recognised() {
-        for c in ["lowcmd_rejected_crc", "stale_states", "publish_failures", "lockstep_timeouts"] {
+        for c in [
+            "lowcmd_rejected_crc",
+            "stale_states",
+            "publish_failures",
+            "lockstep_timeouts",
+            "write_errors",
+        ] {
             assert!(is_drop_counter(c), "{c}");
         }
         for c in ["steps", "lowcmd_sent", "targets_received", "commands_sent"] {

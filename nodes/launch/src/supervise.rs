@@ -33,7 +33,7 @@ impl Proc {
         // Its own process group: a Ctrl-C on the terminal reaches the launcher only, which then
         // stops the nodes in order.
         std::os::unix::process::CommandExt::process_group(&mut c, 0);
-        sys::die_with_parent(&mut c);
+        sys::prepare_child(&mut c, cmd.nice);
         let child = c.spawn().map_err(|e| LaunchError::Spawn {
             node: cmd.name.clone(),
             exe: exe.to_path_buf(),
@@ -192,15 +192,22 @@ mod sys {
         }
     }
 
-    /// Has the child receive SIGTERM when the launcher dies.
+    /// Has the child receive SIGTERM when the launcher dies, and runs it at niceness at least `nice`.
     #[cfg(target_os = "linux")]
-    pub fn die_with_parent(c: &mut Command) {
+    pub fn prepare_child(c: &mut Command, nice: u8) {
         use std::os::unix::process::CommandExt;
-        // SAFETY: the closure runs in the forked child before exec and only calls prctl(2), which
-        // is async-signal-safe and allocates nothing.
+        let nice = libc::c_int::from(nice);
+        // SAFETY: the closure runs in the forked child before exec and only calls prctl(2) and
+        // setpriority(2), which are async-signal-safe system calls that allocate nothing.
         unsafe {
-            c.pre_exec(|| {
+            c.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // Raise only: an unprivileged process cannot lower its niceness again.
+                if nice > libc::getpriority(libc::PRIO_PROCESS, 0)
+                    && libc::setpriority(libc::PRIO_PROCESS, 0, nice) == -1
+                {
                     return Err(std::io::Error::last_os_error());
                 }
                 Ok(())
@@ -208,9 +215,10 @@ mod sys {
         }
     }
 
-    /// Elsewhere, children outlive a killed launcher (it still stops them on every normal path).
+    /// Elsewhere, children outlive a killed launcher (it still stops them on every normal path)
+    /// and run at the launcher's priority.
     #[cfg(not(target_os = "linux"))]
-    pub fn die_with_parent(_c: &mut Command) {}
+    pub fn prepare_child(_c: &mut Command, _nice: u8) {}
 }
 
 #[cfg(test)]
@@ -225,6 +233,7 @@ mod tests {
             args: vec!["-c".into(), script.into()],
             health: String::new(),
             role: Role::Node,
+            nice: 0,
         }
     }
 
@@ -273,6 +282,26 @@ mod tests {
         assert_eq!(describe(polite.poll().expect("stopped")), "killed by signal 15 (SIGTERM)");
         assert_eq!(describe(stubborn.poll().expect("killed")), "killed by signal 9 (SIGKILL)");
         assert_eq!(notes, vec!["stubborn did not stop in 0.3 s: killed".to_string()]);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_niced_node_runs_at_its_niceness() {
+        let sh_bin = find_bin("sh", None).expect("sh on PATH");
+        // Field 19 of /proc/self/stat is the niceness (the command field has no spaces here).
+        let script = "cut -d' ' -f19 /proc/self/stat";
+        let nice_of = |nice: u8, log: &str| {
+            let mut p =
+                Proc::spawn(&NodeCommand { nice, ..sh("n", script) }, &sh_bin, &dir().join(log))
+                    .expect("spawn");
+            let t = Instant::now();
+            while p.poll().is_none() && t.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            p.log_tail(1).parse::<i32>().expect("a niceness")
+        };
+        let base = nice_of(0, "n0.log");
+        assert_eq!(nice_of(12, "n12.log"), base.max(12));
     }
 
     #[test]

@@ -36,6 +36,9 @@ fn every_launch_profile_loads_and_names_existing_files() {
                 domain_id: 0,
                 network: "loopback".into(),
                 extra_sets: Vec::new(),
+                run_dir: "/tmp/run".into(),
+                no_record: false,
+                recorder_args: Vec::new(),
             };
             for c in p.commands(base, &run).expect("commands") {
                 let cfg = PathBuf::from(&c.args[1]);

@@ -165,6 +165,16 @@ pub fn topic_name(topic: &str) -> Result<Name, RuntimeError> {
         .map_err(|e| RuntimeError::Topic { topic: topic.into(), message: format!("{e:?}") })
 }
 
+/// The ROS 2 spelling of a topic (`rt/lowcmd` -> `/lowcmd`), as `ros2 topic list` and
+/// `ros2 bag` show it.
+pub fn ros_topic(topic: &str) -> String {
+    match topic.strip_prefix("rt/") {
+        Some(rest) => format!("/{rest}"),
+        None if topic.starts_with('/') => topic.to_string(),
+        None => format!("/{topic}"),
+    }
+}
+
 /// The DDS spelling of a topic (`rt/...`).
 pub fn dds_topic(topic: &str) -> Result<String, RuntimeError> {
     let root = ros2_client::NodeName::new("/", "n")
@@ -296,6 +306,9 @@ mod tests {
         let e = network_addresses(&Network::Interface("no-such-if0".into())).expect_err("missing");
         assert!(e.to_string().contains("no-such-if0"), "{e}");
         assert!(network_addresses(&Network::Interface("lo".into())).is_ok());
+        assert_eq!(ros_topic("rt/lowcmd"), "/lowcmd");
+        assert_eq!(ros_topic("/rpl/state"), "/rpl/state");
+        assert_eq!(ros_topic("clock"), "/clock");
         for n in ["loopback", "all", "eth0", "192.168.123.10,127.0.0.1"] {
             let parsed: Network = n.parse().expect("parses");
             assert_eq!(parsed.to_string(), n, "Display round-trips");

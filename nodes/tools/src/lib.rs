@@ -8,26 +8,8 @@
 
 use std::io::{BufRead, Write};
 
-use rpl_msgs::{RosMessage, TypeDescription};
+use rpl_msgs::RosMessage;
 use rpl_runtime::cdr;
-
-/// The schema text `ros2 bag record` stores for a type: its definition, then each dependency
-/// under a line of 80 `=` and `MSG: pkg/msg/Type`.
-pub fn full_definition(t: &'static TypeDescription) -> String {
-    let mut out = String::new();
-    for (i, d) in t.with_dependencies().into_iter().enumerate() {
-        if i > 0 {
-            out.push_str(&"=".repeat(80));
-            out.push('\n');
-            out.push_str(&format!("MSG: {}/{}\n", d.package, d.name));
-        }
-        out.push_str(d.definition);
-        if !d.definition.ends_with('\n') {
-            out.push('\n');
-        }
-    }
-    out
-}
 
 /// Errors of the transcoders; each names the input line.
 #[derive(Debug)]
@@ -142,8 +124,8 @@ mod tests {
     }
 
     #[test]
-    fn full_definition_is_ros2_bag_layout() {
-        let d = full_definition(Odometry::TYPE);
+    fn ros2msg_schema_is_ros2_bag_layout() {
+        let d = Odometry::TYPE.ros2msg_schema();
         assert!(d.starts_with("std_msgs/Header header\n"));
         let sep = format!("{}\nMSG: std_msgs/Header\n", "=".repeat(80));
         assert!(d.contains(&sep), "{d}");

@@ -146,7 +146,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Msg(MsgCmd::Show { r#type, full }) => {
             let t = find_type(&r#type).ok_or_else(|| unknown(&r#type))?;
             if full {
-                print!("{}", rpl_tools::full_definition(t));
+                print!("{}", t.ros2msg_schema());
             } else {
                 print!("{}", t.definition);
             }

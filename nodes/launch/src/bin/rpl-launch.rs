@@ -43,6 +43,9 @@ struct Args {
     /// Run without a scripted command source (e.g. with teleop).
     #[arg(long, conflicts_with = "scenario")]
     no_scenario: bool,
+    /// Do not record (the profile's recorder is left out).
+    #[arg(long)]
+    no_record: bool,
     /// Sim: run in real time instead of lockstep.
     #[arg(long)]
     realtime: bool,
@@ -124,6 +127,27 @@ fn utc_stamp(t: SystemTime) -> String {
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
     format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// The source tree's git revision (`-dirty` with local changes), or `unknown`.
+fn git_revision() -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(config_root())
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(rev) if git(&["status", "--porcelain"]).is_some_and(|s| !s.is_empty()) => {
+            format!("{rev}-dirty")
+        }
+        Some(rev) => rev,
+        None => "unknown".into(),
+    }
 }
 
 fn state_name(s: u8) -> &'static str {
@@ -304,6 +328,25 @@ fn run() -> anyhow::Result<ExitCode> {
         };
         extra_sets.push((node.to_string(), kv.to_string()));
     }
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "{}-{}-{}",
+            utc_stamp(SystemTime::now()),
+            profile.name,
+            scenario.as_ref().map(|s| s.name.as_str()).unwrap_or("none")
+        ))
+    });
+    let recorder_args: Vec<String> = [
+        ("profile", profile.name.clone()),
+        ("policy", profile.policy.clone()),
+        ("scenario", scenario.as_ref().map_or("none".into(), |s| s.name.clone())),
+        ("target", if sim { "sim" } else { "robot" }.into()),
+        ("pace", pace.into()),
+        ("git_revision", git_revision()),
+    ]
+    .into_iter()
+    .flat_map(|(k, v)| ["--meta".to_string(), format!("{k}={v}")])
+    .collect();
     let run_opts = RunOptions {
         scenario: scenario_path.clone(),
         pace: if args.realtime { Pace::Realtime } else { Pace::Lockstep },
@@ -311,6 +354,9 @@ fn run() -> anyhow::Result<ExitCode> {
         domain_id,
         network: network.to_string(),
         extra_sets,
+        run_dir: run_dir.clone(),
+        no_record: args.no_record,
+        recorder_args,
     };
     let commands = profile.commands(&base, &run_opts)?;
     let exes: Vec<PathBuf> = commands
@@ -318,14 +364,6 @@ fn run() -> anyhow::Result<ExitCode> {
         .map(|c| find_bin(&c.bin, args.bin_dir.as_deref()))
         .collect::<Result<_, _>>()?;
     let scenario_name = scenario.as_ref().map(|s| s.name.clone());
-    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!(
-            "{}-{}-{}",
-            utc_stamp(SystemTime::now()),
-            profile.name,
-            scenario_name.as_deref().unwrap_or("none")
-        ))
-    });
     std::fs::create_dir_all(run_dir.join("logs"))
         .with_context(|| format!("creating the run folder {}", run_dir.display()))?;
     let wall_limit = args.timeout.map(Duration::from_secs_f64).or_else(|| {
@@ -651,6 +689,7 @@ fn run() -> anyhow::Result<ExitCode> {
         observed,
         dropped,
         bridge: w.bridge.clone(),
+        recording: recording(&run_dir),
         nodes,
         notes,
     };
@@ -706,6 +745,18 @@ fn node_end(
         counters,
         log: p.log.strip_prefix(run_dir).unwrap_or(&p.log).display().to_string(),
     }
+}
+
+/// The recording in the run folder, if one was written.
+fn recording(run_dir: &Path) -> Option<String> {
+    let mut files: Vec<String> = std::fs::read_dir(run_dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| e.file_name().to_str().map(String::from))
+        .filter(|n| n.ends_with(".mcap"))
+        .collect();
+    files.sort();
+    files.into_iter().next()
 }
 
 fn load_scenario(path: &Path) -> anyhow::Result<rpl_scenario::Scenario> {

@@ -1,0 +1,471 @@
+//! `rpl-recorder`: records topics to MCAP the way `ros2 bag record -s mcap` does, so ROS 2 tools,
+//! Foxglove and MCAP/rosbags readers open the files: profile `ros2`, one schema per type with
+//! encoding `ros2msg` (the full definition, then each dependency under a line of 80 `=` and
+//! `MSG: pkg/msg/Type`), channels with message encoding `cdr` under the ROS 2 topic name
+//! (`rt/lowstate` is `/lowstate`), log and publish times in nanoseconds, chunks compressed with
+//! zstd or lz4, metadata (robot, policy, config, git revision...).
+//!
+//! - [`RecorderConfig`]: the `recorder:` section of the node's config.
+//! - [`McapSink`]: the file writer (pure: any `Write + Seek`), counting what it wrote per topic.
+//! - [`Writer`]: the sink on its own thread behind a bounded queue: a full queue drops the
+//!   message and counts it, it never blocks the receiving loop.
+//!
+//! What it does not do (yet): record every discovered topic without a configured type, split
+//! files, replay, recover a file cut by a crash (a cut file stays readable up to its last
+//! complete chunk; chunks are closed at least every `flush_period`).
+
+use std::{
+    collections::{BTreeMap, HashMap},
+    io::{Seek, Write},
+    sync::{
+        Arc,
+        atomic::{AtomicU64, Ordering},
+        mpsc,
+    },
+    thread::JoinHandle,
+    time::{Duration, Instant},
+};
+
+use rpl_msgs::TypeDescription;
+use rpl_runtime::config::{KeyError, Validate};
+use serde::Deserialize;
+
+/// Errors of the recorder.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// The MCAP writer failed (disk full, closed file...).
+    #[error("writing {path}: {message}")]
+    Write {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// A configured type is not one the stack knows.
+    #[error("topic {topic}: unknown message type {type_name} (see `rpl msg list`)")]
+    UnknownType {
+        /// The topic.
+        topic: String,
+        /// The type.
+        type_name: String,
+    },
+}
+
+/// Chunk compression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CompressionKind {
+    /// zstd (ros2 bag's default for MCAP).
+    #[default]
+    Zstd,
+    /// lz4: faster, larger.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+/// QoS a topic is recorded with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TopicQos {
+    /// Best effort, deep history: never holds a writer back (control streams, commands, health).
+    #[default]
+    Monitor,
+    /// Reliable, transient local: latched status topics.
+    Latched,
+    /// Best effort, keep last 5: sensor streams.
+    Sensor,
+}
+
+/// One recorded topic.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopicSpec {
+    /// Topic (`rt/lowstate` or `/rpl/state` spelling).
+    pub topic: String,
+    /// Message type, `pkg/msg/Type`.
+    #[serde(rename = "type")]
+    pub type_name: String,
+    /// QoS to subscribe with.
+    #[serde(default)]
+    pub qos: TopicQos,
+}
+
+/// The `recorder:` section.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Output file (`--output` replaces it).
+    #[serde(default = "d_output")]
+    pub output: String,
+    /// Chunk compression.
+    #[serde(default)]
+    pub compression: CompressionKind,
+    /// Uncompressed bytes per chunk.
+    #[serde(default = "d_chunk")]
+    pub chunk_size: u64,
+    /// A chunk is closed at least this often (s), so a crash loses at most this much.
+    #[serde(default = "d_flush")]
+    pub flush_period: f64,
+    /// Messages the writer thread may lag behind before new ones are dropped (and counted).
+    #[serde(default = "d_queue")]
+    pub queue: usize,
+    /// The topics.
+    pub topics: Vec<TopicSpec>,
+    /// Extra metadata written into the file (`rpl_recorder` record), e.g. robot and policy.
+    #[serde(default)]
+    pub metadata: BTreeMap<String, String>,
+}
+
+fn d_output() -> String {
+    "recording.mcap".into()
+}
+fn d_chunk() -> u64 {
+    1 << 20
+}
+fn d_flush() -> f64 {
+    1.0
+}
+fn d_queue() -> usize {
+    16_384
+}
+
+impl Validate for RecorderConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.output.is_empty() {
+            return Err(KeyError::new("output", "must name a file"));
+        }
+        if self.chunk_size < 1024 {
+            return Err(KeyError::new("chunk_size", "must be at least 1024 bytes"));
+        }
+        if !(self.flush_period.is_finite() && self.flush_period > 0.0) {
+            return Err(KeyError::new("flush_period", "must be > 0 s"));
+        }
+        if self.queue == 0 {
+            return Err(KeyError::new("queue", "must be at least 1"));
+        }
+        if self.topics.is_empty() {
+            return Err(KeyError::new("topics", "needs at least one topic"));
+        }
+        for (i, t) in self.topics.iter().enumerate() {
+            if rpl_msgs::find_type(&t.type_name).is_none() {
+                return Err(KeyError::new(
+                    format!("topics[{i}].type"),
+                    format!("unknown message type {} (see `rpl msg list`)", t.type_name),
+                ));
+            }
+            let ros = rpl_runtime::dds::ros_topic(&t.topic);
+            if self.topics[..i].iter().any(|u| rpl_runtime::dds::ros_topic(&u.topic) == ros) {
+                return Err(KeyError::new(format!("topics[{i}].topic"), "listed twice"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What was written for one topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TopicCount {
+    /// Messages written.
+    pub written: u64,
+    /// Bytes of message data written.
+    pub bytes: u64,
+}
+
+/// Writes an MCAP file.
+pub struct McapSink<W: Write + Seek> {
+    path: String,
+    writer: mcap::Writer<W>,
+    channels: HashMap<String, u16>,
+    sequence: HashMap<u16, u32>,
+    counts: BTreeMap<String, TopicCount>,
+    names: HashMap<u16, String>,
+}
+
+impl<W: Write + Seek> McapSink<W> {
+    /// Starts a file on `w` (`path` only names it in errors) and writes `metadata` as an
+    /// `rpl_recorder` metadata record.
+    pub fn new(
+        w: W,
+        path: &str,
+        compression: CompressionKind,
+        chunk_size: u64,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<Self, RecorderError> {
+        let err =
+            |e: mcap::McapError| RecorderError::Write { path: path.into(), message: e.to_string() };
+        let opts = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("rpl-recorder ", env!("CARGO_PKG_VERSION")))
+            .chunk_size(Some(chunk_size))
+            .compression(match compression {
+                CompressionKind::Zstd => Some(mcap::Compression::Zstd),
+                CompressionKind::Lz4 => Some(mcap::Compression::Lz4),
+                CompressionKind::None => None,
+            });
+        let mut writer = mcap::Writer::with_options(w, opts).map_err(err)?;
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "rpl_recorder".into(),
+                metadata: metadata.clone(),
+            })
+            .map_err(err)?;
+        Ok(McapSink {
+            path: path.into(),
+            writer,
+            channels: HashMap::new(),
+            sequence: HashMap::new(),
+            counts: BTreeMap::new(),
+            names: HashMap::new(),
+        })
+    }
+
+    fn err(&self, e: mcap::McapError) -> RecorderError {
+        RecorderError::Write { path: self.path.clone(), message: e.to_string() }
+    }
+
+    /// The channel of `topic` (any spelling; recorded under its ROS 2 name) with type `ty`,
+    /// adding its schema and channel records the first time.
+    pub fn channel(
+        &mut self,
+        topic: &str,
+        ty: &'static TypeDescription,
+    ) -> Result<u16, RecorderError> {
+        let ros = rpl_runtime::dds::ros_topic(topic);
+        if let Some(id) = self.channels.get(&ros) {
+            return Ok(*id);
+        }
+        let schema = self
+            .writer
+            .add_schema(ty.full_name, "ros2msg", ty.ros2msg_schema().as_bytes())
+            .map_err(|e| self.err(e))?;
+        let id = self
+            .writer
+            .add_channel(schema, &ros, "cdr", &BTreeMap::new())
+            .map_err(|e| self.err(e))?;
+        self.channels.insert(ros.clone(), id);
+        self.names.insert(id, ros.clone());
+        self.counts.insert(ros, TopicCount::default());
+        Ok(id)
+    }
+
+    /// Writes one message (CDR with its encapsulation header) on `channel`.
+    pub fn write(
+        &mut self,
+        channel: u16,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecorderError> {
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq = seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time: log_time_ns,
+            publish_time: publish_time_ns,
+        };
+        self.writer.write_to_known_channel(&header, data).map_err(|e| self.err(e))?;
+        if let Some(c) = self.names.get(&channel).and_then(|n| self.counts.get_mut(n)) {
+            c.written += 1;
+            c.bytes += data.len() as u64;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes the file, so what was written so far survives a
+    /// crash.
+    pub fn flush(&mut self) -> Result<(), RecorderError> {
+        self.writer.flush().map_err(|e| self.err(e))
+    }
+
+    /// Per ROS 2 topic name: what was written.
+    pub fn counts(&self) -> &BTreeMap<String, TopicCount> {
+        &self.counts
+    }
+
+    /// Writes the summary and index and closes the file.
+    pub fn finish(mut self) -> Result<BTreeMap<String, TopicCount>, RecorderError> {
+        self.writer.finish().map_err(|e| self.err(e))?;
+        Ok(self.counts)
+    }
+}
+
+/// A message for the writer thread.
+#[derive(Debug)]
+pub struct Record {
+    /// Channel from [`McapSink::channel`].
+    pub channel: u16,
+    /// Receive time (ns; sim time in the sim).
+    pub log_time: u64,
+    /// Writer's source time (ns).
+    pub publish_time: u64,
+    /// CDR payload.
+    pub data: Vec<u8>,
+}
+
+/// Counters shared with the writer thread.
+#[derive(Debug, Default)]
+pub struct WriterCounts {
+    /// Records written.
+    pub written: AtomicU64,
+    /// Records dropped because the queue was full.
+    pub dropped: AtomicU64,
+    /// Write errors (the first one is logged; the file may be incomplete).
+    pub errors: AtomicU64,
+}
+
+/// The sink on its own thread behind a bounded queue.
+pub struct Writer {
+    tx: Option<mpsc::SyncSender<Record>>,
+    thread: Option<JoinHandle<Result<BTreeMap<String, TopicCount>, RecorderError>>>,
+    counts: Arc<WriterCounts>,
+}
+
+impl Writer {
+    /// Moves `sink` onto a thread; the queue holds `queue` records; chunks are closed at least
+    /// every `flush_period`.
+    pub fn spawn<W: Write + Seek + Send + 'static>(
+        mut sink: McapSink<W>,
+        queue: usize,
+        flush_period: Duration,
+    ) -> Writer {
+        let (tx, rx) = mpsc::sync_channel::<Record>(queue);
+        let counts = Arc::new(WriterCounts::default());
+        let c = counts.clone();
+        let thread = std::thread::Builder::new()
+            .name("rpl-record-writer".into())
+            .spawn(move || {
+                let mut last_flush = Instant::now();
+                loop {
+                    match rx.recv_timeout(flush_period) {
+                        Ok(r) => match sink.write(r.channel, r.log_time, r.publish_time, &r.data) {
+                            Ok(()) => {
+                                c.written.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Err(e) => {
+                                if c.errors.fetch_add(1, Ordering::Relaxed) == 0 {
+                                    tracing::error!(error = %e, "recording failed; messages are being lost");
+                                }
+                            }
+                        },
+                        Err(mpsc::RecvTimeoutError::Timeout) => {}
+                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                    if last_flush.elapsed() >= flush_period {
+                        last_flush = Instant::now();
+                        if let Err(e) = sink.flush() {
+                            c.errors.fetch_add(1, Ordering::Relaxed);
+                            tracing::error!(error = %e, "flush failed");
+                        }
+                    }
+                }
+                sink.finish()
+            })
+            .ok();
+        Writer { tx: Some(tx), thread, counts }
+    }
+
+    /// Queues a record; a full queue drops it (counted). Never blocks.
+    pub fn push(&self, r: Record) -> bool {
+        let ok = self.tx.as_ref().is_some_and(|tx| tx.try_send(r).is_ok());
+        if !ok {
+            self.counts.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+
+    /// The counters.
+    pub fn counts(&self) -> &WriterCounts {
+        &self.counts
+    }
+
+    /// Writes what is queued, finishes the file and returns what was written per topic.
+    pub fn finish(mut self) -> Result<BTreeMap<String, TopicCount>, RecorderError> {
+        self.tx.take();
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) | None => Err(RecorderError::Write {
+                path: String::new(),
+                message: "the writer thread died".into(),
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Cursor;
+
+    use rpl_msgs::{RosMessage, rpl_msgs::BridgeStatus, unitree_hg::LowState};
+
+    use super::*;
+
+    #[test]
+    fn a_file_holds_schemas_channels_and_messages() {
+        let mut meta = BTreeMap::new();
+        meta.insert("policy".to_string(), "falcon".to_string());
+        let mut sink =
+            McapSink::new(Cursor::new(Vec::new()), "mem", CompressionKind::Zstd, 4096, &meta)
+                .expect("sink");
+        let ls = sink.channel("rt/lowstate", LowState::TYPE).expect("channel");
+        assert_eq!(
+            sink.channel("/lowstate", LowState::TYPE).expect("same"),
+            ls,
+            "one channel per ROS name"
+        );
+        let st = sink.channel("/rpl/bridge/status", BridgeStatus::TYPE).expect("channel");
+        let msg =
+            rpl_runtime::cdr::encode(&LowState { tick: 7, ..LowState::default() }).expect("cdr");
+        for k in 0..100u64 {
+            sink.write(ls, k * 2_000_000, k * 2_000_000 + 5, &msg).expect("write");
+        }
+        sink.write(st, 1, 1, &rpl_runtime::cdr::encode(&BridgeStatus::default()).expect("cdr"))
+            .expect("write");
+        assert_eq!(sink.counts()["/lowstate"].written, 100);
+        let counts = sink.finish().expect("finish");
+        assert_eq!(counts["/rpl/bridge/status"].written, 1);
+    }
+
+    #[test]
+    fn the_writer_thread_drops_and_counts_when_its_queue_is_full() {
+        let sink = McapSink::new(
+            Cursor::new(Vec::new()),
+            "mem",
+            CompressionKind::None,
+            4096,
+            &BTreeMap::new(),
+        )
+        .expect("sink");
+        // A queue of 1 and a burst of 1000: most are dropped, none block, all are accounted for.
+        let w = Writer::spawn(sink, 1, Duration::from_millis(10));
+        let mut pushed = 0;
+        for k in 0..1000u64 {
+            pushed += u64::from(w.push(Record {
+                channel: 1,
+                log_time: k,
+                publish_time: k,
+                data: vec![0; 8],
+            }));
+        }
+        let dropped = w.counts().dropped.load(Ordering::Relaxed);
+        assert_eq!(pushed + dropped, 1000);
+        assert!(dropped > 0, "a queue of one cannot take a burst");
+        // Channel 1 was never added: the writes fail and are counted, the thread survives.
+        let _ = w.finish();
+    }
+
+    #[test]
+    fn config_errors_name_the_key() {
+        let cfg: RecorderConfig = serde_yaml_ng::from_str(
+            "topics: [{topic: rt/lowstate, type: unitree_hg/msg/LowState}, {topic: /x, type: nope/msg/X}]",
+        )
+        .expect("yaml");
+        assert_eq!(cfg.validate().expect_err("bad type").key, "topics[1].type");
+        let cfg: RecorderConfig = serde_yaml_ng::from_str(
+            "topics: [{topic: rt/lowstate, type: unitree_hg/msg/LowState}, {topic: /lowstate, type: unitree_hg/msg/LowState}]",
+        )
+        .expect("yaml");
+        assert_eq!(cfg.validate().expect_err("twice").key, "topics[1].topic");
+    }
+}

@@ -1,0 +1,95 @@
+"""The MCAP recorder from outside: a sim run's recording opens in two independent readers (the
+`mcap` + `mcap-ros2-support` packages and `rosbags`), in the layout `ros2 bag record -s mcap`
+writes, with what the robot did in it; a recorder killed mid-run leaves a file that is readable
+up to its last complete chunk, and the run fails naming it.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Message
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from test_launch import kill_mid_run, launch, read_csv
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("rec") / "stand"
+    code, summary, out = launch(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_stand")
+    assert code == 0, out[-4000:]
+    return run_dir, summary
+
+
+def test_a_recording_is_a_ros2_bag_both_readers_decode(recorded):
+    run_dir, summary = recorded
+    assert summary["recording"] == "recording.mcap"
+    path = run_dir / "recording.mcap"
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        s = reader.get_summary()
+        assert {c.message_encoding for c in s.channels.values()} == {"cdr"}
+        assert {x.encoding for x in s.schemas.values()} == {"ros2msg"}
+        odom = next(x for x in s.schemas.values() if x.name == "nav_msgs/msg/Odometry").data.decode()
+        assert f"{'=' * 80}\nMSG: std_msgs/Header\n" in odom, "dependencies as ros2 bag writes them"
+        topics = {c.topic for c in s.channels.values()}
+        assert {"/lowstate", "/lowcmd", "/rpl/state", "/rpl/action/lower", "/clock"} <= topics
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}["rpl_recorder"]
+        assert meta["policy"] == "falcon_g1_29dof" and meta["scenario"] == "falcon_stand"
+        assert meta["git_revision"] != ""
+        counts, lowstate = {}, {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/lowstate":
+                lowstate[decoded.tick] = [m.q for m in decoded.motor_state[:29]]
+    with AnyReader([path]) as r:
+        theirs = {c.topic: c.msgcount for c in r.connections}
+        decoded = sum(1 for conn, _, raw in r.messages() if r.deserialize(raw, conn.msgtype) is not None)
+    assert {k: v for k, v in theirs.items() if v} == counts, "both readers see the same messages"
+    assert decoded == sum(counts.values())
+    # What the robot did is in it: the recorded joint angles are the trajectory's.
+    header, traj = read_csv(run_dir / "trajectory.csv")
+    q0 = header.index("q_left_hip_pitch_joint")
+    ticks = np.round(traj[:, 0] / 0.005).astype(int)
+    seen = [k for k in ticks if k in lowstate]
+    assert len(seen) >= 0.95 * len(ticks), f"{len(seen)} of {len(ticks)} control ticks recorded"
+    for i, k in enumerate(ticks):
+        if k in lowstate:
+            assert np.allclose(np.float32(lowstate[k]), np.float32(traj[i, q0:q0 + 29]), atol=0), k
+    recorder = next(n for n in summary["nodes"] if n["name"] == "recorder")
+    assert recorder["counters"]["written"] == sum(counts.values())
+    assert recorder["counters"]["dropped_queue_full"] == 0
+
+
+def test_a_killed_recorder_leaves_a_readable_file_and_fails_the_run(tmp_path):
+    run_dir = tmp_path / "kill-recorder"
+    code, out, _ = kill_mid_run(run_dir, "recorder", 250, tmp_path / "stderr")
+    assert code == 1, out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["failure"] == "node recorder killed by signal 9 (SIGKILL)"
+    # No summary section: read it as a stream, up to where it was cut.
+    lowstates, cut = 0, False
+    decoder = DecoderFactory()
+    schemas, channels = {}, {}
+    with open(run_dir / "recording.mcap", "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                kind = type(record).__name__
+                if kind == "Schema":
+                    schemas[record.id] = record
+                elif kind == "Channel":
+                    channels[record.id] = record
+                elif isinstance(record, Message) and channels[record.channel_id].topic == "/lowstate":
+                    schema = schemas[channels[record.channel_id].schema_id]
+                    assert decoder.decoder_for("cdr", schema)(record.data).tick >= 0
+                    lowstates += 1
+        except Exception:  # the cut-off last chunk
+            cut = True
+    # Chunks are closed at least every second: most of what came before the kill is there.
+    assert lowstates > 400, f"{lowstates} LowStates readable (cut: {cut})"
