@@ -22,6 +22,21 @@ pub struct Engine {
     output_map: Vec<usize>,
 }
 
+/// One node of an optimized plan and its mean time per run ([`Engine::profile`]).
+#[derive(Debug, Clone)]
+pub struct NodeTime {
+    /// The operator (after tract's optimization, e.g. `OptMatMul`).
+    pub op: String,
+    /// The operator's full description, when asked for (kernels, geometry).
+    pub detail: String,
+    /// The node's name (from the ONNX graph, with tract's suffixes).
+    pub node: String,
+    /// Its first output's type and shape.
+    pub output: String,
+    /// Mean time per run, microseconds.
+    pub micros: f64,
+}
+
 fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
     PolicyError::Model(format!("{path}: {e}"))
 }
@@ -178,6 +193,14 @@ impl Engine {
     }
 
     fn execute(&mut self, inputs: &[&[f32]]) -> Result<TVec<TValue>, PolicyError> {
+        let values = self.feed(inputs)?;
+        let state =
+            self.state.as_mut().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
+        state.run(values).map_err(|e| model_err(&self.path, e))
+    }
+
+    /// Writes `inputs` (bind order) into the kept tensors; returns the plan's input values.
+    fn feed(&mut self, inputs: &[&[f32]]) -> Result<TVec<TValue>, PolicyError> {
         for (k, &ix) in self.input_map.iter().enumerate() {
             let t = Arc::get_mut(&mut self.tensors[ix]).ok_or_else(|| {
                 PolicyError::Model(format!("{}: input tensor still in use", self.path))
@@ -194,10 +217,61 @@ impl Engine {
             }
             dst.copy_from_slice(inputs[k]);
         }
-        let values: TVec<TValue> = self.tensors.iter().map(|t| t.clone().into_tvalue()).collect();
+        Ok(self.tensors.iter().map(|t| t.clone().into_tvalue()).collect())
+    }
+
+    /// Where the time goes (for benchmarks, not the control path): runs the plan `runs` times on
+    /// `inputs` (bind order) timing every node, and returns each node's mean time, slowest first.
+    /// With `detail` the operator is its full description (e.g. the matmul kernel tract chose).
+    pub fn profile(
+        &mut self,
+        inputs: &[&[f32]],
+        runs: usize,
+        detail: bool,
+    ) -> Result<Vec<NodeTime>, PolicyError> {
+        let mut total = Vec::<f64>::new();
+        for _ in 0..runs {
+            let values = self.feed(inputs)?;
+            let state = self
+                .state
+                .as_mut()
+                .ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
+            state
+                .run_plan_with_eval(values, |session, op_state, node, input| {
+                    let t0 = std::time::Instant::now();
+                    let r = tract_onnx::tract_core::plan::eval(session, op_state, node, input);
+                    if total.len() <= node.id {
+                        total.resize(node.id + 1, 0.0);
+                    }
+                    total[node.id] += t0.elapsed().as_secs_f64();
+                    r
+                })
+                .map_err(|e| model_err(&self.path, e))?;
+        }
         let state =
-            self.state.as_mut().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
-        state.run(values).map_err(|e| model_err(&self.path, e))
+            self.state.as_ref().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
+        let model = state.model();
+        let mut rows: Vec<NodeTime> = total
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| **t > 0.0)
+            .map(|(id, t)| {
+                let node = model.node(id);
+                NodeTime {
+                    op: node.op().name().to_string(),
+                    detail: if detail { format!("{:?}", node.op()) } else { String::new() },
+                    node: node.name.clone(),
+                    output: node
+                        .outputs
+                        .first()
+                        .map(|o| format!("{:?}", o.fact))
+                        .unwrap_or_default(),
+                    micros: t / runs.max(1) as f64 * 1e6,
+                }
+            })
+            .collect();
+        rows.sort_by(|a, b| b.micros.total_cmp(&a.micros));
+        Ok(rows)
     }
 
     /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order).

@@ -46,6 +46,13 @@ struct Args {
     /// Skip part 1 (the policy configs).
     #[arg(long)]
     models_only: bool,
+    /// Also print where tract spends the time: the N slowest nodes of each model's optimized
+    /// plan and the time per operator kind (timing every node adds a little per node).
+    #[arg(long, value_name = "N")]
+    profile: Option<usize>,
+    /// With --profile: each listed node's full operator (the kernel tract chose, its geometry).
+    #[arg(long)]
+    profile_detail: bool,
 }
 
 fn repo() -> PathBuf {
@@ -152,6 +159,32 @@ fn read_f32(path: &Path) -> anyhow::Result<Vec<f32>> {
     Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
+fn print_profile(model: &Path, rows: &[rpl_policy::engine::NodeTime], n: usize) {
+    let total: f64 = rows.iter().map(|r| r.micros).sum();
+    eprintln!("\n{}: {} nodes, {total:.1} us in nodes", model.display(), rows.len());
+    for r in rows.iter().take(n) {
+        eprintln!("  {:8.2} us  {:<20} {:<36} {}", r.micros, r.op, r.node, r.output);
+        if !r.detail.is_empty() {
+            eprintln!("               {}", r.detail);
+        }
+    }
+    let mut by_op: Vec<(String, f64, usize)> = Vec::new();
+    for r in rows {
+        match by_op.iter_mut().find(|(op, _, _)| *op == r.op) {
+            Some(e) => {
+                e.1 += r.micros;
+                e.2 += 1;
+            }
+            None => by_op.push((r.op.clone(), r.micros, 1)),
+        }
+    }
+    by_op.sort_by(|a, b| b.1.total_cmp(&a.1));
+    eprintln!("  by operator:");
+    for (op, t, k) in by_op {
+        eprintln!("  {t:8.2} us  {op} (x{k})");
+    }
+}
+
 struct Row {
     model: String,
     tract: (f64, f64),
@@ -179,6 +212,9 @@ fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<
         times.push(t0.elapsed().as_secs_f64() * 1e6);
     }
     let tract = percentiles(times);
+    if let Some(n) = a.profile {
+        print_profile(model, &engine.profile(&slices, a.iters.min(500), a.profile_detail)?, n);
+    }
     // The same inputs for onnxruntime.
     let mut manifest = String::from("{\"inputs\": [");
     for (k, ((name, shape), v)) in engine.inputs().iter().zip(&inputs).enumerate() {
