@@ -1,10 +1,12 @@
 """The MCAP recorder from outside: a sim run's recording opens in two independent readers (the
 `mcap` + `mcap-ros2-support` packages and `rosbags`), in the layout `ros2 bag record -s mcap`
 writes, with what the robot did in it; a recorder killed mid-run leaves a file that is readable
-up to its last complete chunk, and the run fails naming it.
+up to its last complete chunk, the run fails naming it, and `rpl-mcap recover` turns the file
+into a complete, indexed one.
 """
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,7 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from conftest import bin_dir
 from test_launch import kill_mid_run, launch, read_csv
 
 
@@ -74,10 +77,11 @@ def test_a_killed_recorder_leaves_a_readable_file_and_fails_the_run(tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["failure"] == "node recorder killed by signal 9 (SIGKILL)"
     # No summary section: read it as a stream, up to where it was cut.
-    lowstates, cut = 0, False
+    path = run_dir / "recording.mcap"
+    stream, cut = {}, False
     decoder = DecoderFactory()
     schemas, channels = {}, {}
-    with open(run_dir / "recording.mcap", "rb") as f:
+    with open(path, "rb") as f:
         try:
             for record in StreamReader(f, skip_magic=False).records:
                 kind = type(record).__name__
@@ -85,11 +89,31 @@ def test_a_killed_recorder_leaves_a_readable_file_and_fails_the_run(tmp_path):
                     schemas[record.id] = record
                 elif kind == "Channel":
                     channels[record.id] = record
-                elif isinstance(record, Message) and channels[record.channel_id].topic == "/lowstate":
-                    schema = schemas[channels[record.channel_id].schema_id]
-                    assert decoder.decoder_for("cdr", schema)(record.data).tick >= 0
-                    lowstates += 1
+                elif isinstance(record, Message):
+                    channel = channels[record.channel_id]
+                    assert decoder.decoder_for("cdr", schemas[channel.schema_id])(record.data) is not None
+                    stream[channel.topic] = stream.get(channel.topic, 0) + 1
         except Exception:  # the cut-off last chunk
             cut = True
     # Chunks are closed at least every second: most of what came before the kill is there.
-    assert lowstates > 400, f"{lowstates} LowStates readable (cut: {cut})"
+    assert stream.get("/lowstate", 0) > 400, f"{stream} readable (cut: {cut})"
+    # `rpl-mcap recover` makes it a complete, indexed file with every one of those messages,
+    # which the indexed readers open.
+    fixed = tmp_path / "fixed.mcap"
+    p = subprocess.run([str(bin_dir() / "rpl-mcap"), "recover", str(path), "-o", str(fixed)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert f"{sum(stream.values())} messages" in p.stdout, p.stdout
+    with open(fixed, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        s = reader.get_summary()
+        counts = {s.channels[c].topic: n for c, n in s.statistics.channel_message_counts.items() if n}
+        assert counts == stream
+        assert sum(1 for _ in reader.iter_decoded_messages()) == sum(stream.values())
+        assert {m.name for m in reader.iter_metadata()} == {"rpl_recorder"}
+    with AnyReader([fixed]) as r:
+        assert {c.topic: c.msgcount for c in r.connections if c.msgcount} == stream
+    info = subprocess.run([str(bin_dir() / "rpl-mcap"), "info", str(fixed)], capture_output=True, text=True)
+    assert info.returncode == 0 and "/lowstate" in info.stdout, info.stderr
+    info = subprocess.run([str(bin_dir() / "rpl-mcap"), "info", str(path)], capture_output=True, text=True)
+    assert info.returncode == 1 and "rpl-mcap recover" in info.stderr, info.stderr

@@ -10,9 +10,13 @@
 //! - [`Writer`]: the sink on its own thread behind a bounded queue: a full queue drops the
 //!   message and counts it, it never blocks the receiving loop.
 //!
+//! - [`recover::recover`]: rewrites a file cut by a crash (readable up to its last complete chunk;
+//!   chunks are closed at least every `flush_period`) into a complete, indexed one.
+//!
 //! What it does not do (yet): record every discovered topic without a configured type, split
-//! files, replay, recover a file cut by a crash (a cut file stays readable up to its last
-//! complete chunk; chunks are closed at least every `flush_period`).
+//! files, replay.
+
+pub mod recover;
 
 use std::{
     collections::{BTreeMap, HashMap},
