@@ -60,11 +60,16 @@ def test_a_recording_is_a_ros2_bag_both_readers_decode(recorded):
     header, traj = read_csv(run_dir / "trajectory.csv")
     q0 = header.index("q_left_hip_pitch_joint")
     ticks = np.round(traj[:, 0] / 0.005).astype(int)
-    seen = [k for k in ticks if k in lowstate]
-    assert len(seen) >= 0.95 * len(ticks), f"{len(seen)} of {len(ticks)} control ticks recorded"
     for i, k in enumerate(ticks):
-        if k in lowstate:
-            assert np.allclose(np.float32(lowstate[k]), np.float32(traj[i, q0:q0 + 29]), atol=0), k
+        assert np.allclose(np.float32(lowstate[k]), np.float32(traj[i, q0:q0 + 29]), atol=0), k
+    # Nothing the sim, the bridge and the policy published is missing: one LowState, clock,
+    # ground truth and robot state per tick, one target pair per control step. (A keep-last-1
+    # writer used to lose ~1 % of them whenever RustDDS deferred a send: see ARCHITECTURE.)
+    ticks_run = summary["last_tick"] + 1
+    for topic in ("/lowstate", "/clock", "/rpl/sim/ground_truth", "/rpl/state"):
+        assert counts[topic] == ticks_run, (topic, counts[topic], ticks_run)
+    for topic in ("/rpl/action/lower", "/rpl/action/upper"):
+        assert counts[topic] == summary["control_steps"], (topic, counts[topic], summary["control_steps"])
     recorder = next(n for n in summary["nodes"] if n["name"] == "recorder")
     assert recorder["counters"]["written"] == sum(counts.values())
     assert recorder["counters"]["dropped_queue_full"] == 0

@@ -221,9 +221,11 @@ pub enum Qos {
     /// Sensor streams (depth, camera info): best effort, keep last 5.
     Sensor,
     /// Control path (`rt/lowcmd`, `rt/lowstate`, `/rpl/state`, `/rpl/action/*`): the writer is
-    /// reliable with history 1 and never blocks (a full window fails the write, which is
+    /// reliable with history 8 and never blocks (a full window fails the write, which is
     /// counted), so it matches reliable and best-effort readers; the reader is best effort,
-    /// keep last 8.
+    /// keep last 8. The writer keeps 8, not 1: RustDDS defers a data send while control
+    /// traffic is queued on the socket, and a history of 1 would evict the unsent sample at
+    /// the next write, which best-effort readers then never see.
     Control,
     /// Commands and requests: reliable, keep last 10, a write waits at most 20 ms.
     Command,
@@ -245,7 +247,7 @@ impl Qos {
             Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
             Qos::Control | Qos::Monitor => base
                 .reliability(Reliability::Reliable { when_full: WhenFull::Fail })
-                .history(History::KeepLast { depth: 1 }),
+                .history(History::KeepLast { depth: 8 }),
             Qos::Command => base
                 .reliability(Reliability::Reliable {
                     when_full: WhenFull::Wait(Duration::from_millis(20)),
