@@ -28,10 +28,11 @@ def _nodes(context):
     scenario = Path(arg("scenario"))
     if not scenario.is_file():
         scenario = CONFIG / "scenarios" / f"{arg('scenario')}.yaml"
-    common = ["--network", arg("network"), "--use-sim-time"]
+    common = ["--network", arg("network")]
 
-    def node(name, binary, config, *sets):
-        cmd = [str(bin_dir / binary), "--config", str(config), *common]
+    def node(name, binary, config, *sets, sim_time=True):
+        # Every node runs on the sim's /clock except the sim, which publishes it.
+        cmd = [str(bin_dir / binary), "--config", str(config), *common, *(["--use-sim-time"] if sim_time else [])]
         for s in sets:
             cmd += ["--set", s]
         return ExecuteProcess(cmd=cmd, name=name, output="screen")
@@ -43,7 +44,8 @@ def _nodes(context):
              *(["node.lockstep.wait_for_commands=true"] if lockstep else [])),
         node("bridge", "rpl-bridge", CONFIG / "bridge/g1_29dof_sim.yaml",
              *([] if lockstep else ["bridge.lockstep.enabled=false"])),
-        node("sim", "rpl-sim", CONFIG / "sim/falcon_g1_29dof.yaml", *([] if lockstep else ["sim.mode=realtime"])),
+        node("sim", "rpl-sim", CONFIG / "sim/falcon_g1_29dof.yaml", *([] if lockstep else ["sim.mode=realtime"]),
+             sim_time=False),
     ]
 
 

@@ -237,7 +237,9 @@ impl Profile {
                 "--network".into(),
                 run.network.clone(),
             ];
-            if self.target == Target::Sim {
+            // Everybody runs on the sim's clock, except the sim, which publishes it (RustDDS
+            // does not deliver a participant's own samples to it over the network anyway).
+            if self.target == Target::Sim && n.role != Role::Sim {
                 args.push("--use-sim-time".into());
             }
             let mut sets: Vec<String> = n.set.clone();
@@ -334,6 +336,8 @@ launch:
         assert!(policy.contains("--set a=1 --set b=2") && !policy.contains("c=3"), "{policy}");
         let sim = c[2].args.join(" ");
         assert!(sim.ends_with("--set sim.duration=2.5 --set sim.seed=3"), "{sim}");
+        assert!(!sim.contains("--use-sim-time"), "the sim makes the clock: {sim}");
+        assert!(rec.contains("--use-sim-time"), "the recorder logs in sim time: {rec}");
         let rt =
             p.commands(Path::new("."), &RunOptions { pace: Pace::Realtime, ..run() }).expect("rt");
         assert!(rt[2].args.join(" ").contains("--set a=1 --set c=3"));

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use rpl_launch::profile::{Pace, Profile, RunOptions, Target};
+use rpl_launch::profile::{Pace, Profile, Role, RunOptions, Target};
 
 fn config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
@@ -49,7 +49,13 @@ fn every_launch_profile_loads_and_names_existing_files() {
                     c.name,
                     cfg.display()
                 );
-                assert_eq!(c.args.contains(&"--use-sim-time".to_string()), p.target == Target::Sim);
+                assert_eq!(
+                    c.args.contains(&"--use-sim-time".to_string()),
+                    p.target == Target::Sim && c.role != Role::Sim,
+                    "{}: node {} runs on the sim's clock unless it is the sim",
+                    path.display(),
+                    c.name
+                );
             }
         }
     }
