@@ -6,7 +6,9 @@ into a complete, indexed one.
 """
 
 import json
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +19,8 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import bin_dir
-from test_launch import kill_mid_run, launch, read_csv
+from conftest import REPO, bin_dir
+from test_launch import _domains, kill_mid_run, launch, read_csv
 
 
 @pytest.fixture(scope="module")
@@ -122,3 +124,64 @@ def test_a_killed_recorder_leaves_a_readable_file_and_fails_the_run(tmp_path):
     assert info.returncode == 0 and "/lowstate" in info.stdout, info.stderr
     info = subprocess.run([str(bin_dir() / "rpl-mcap"), "info", str(path)], capture_output=True, text=True)
     assert info.returncode == 1 and "rpl-mcap recover" in info.stderr, info.stderr
+
+
+def _actions(path):
+    """(topic, state_tick) -> (joint indices, q, kp, kd) of the policy targets in a recording."""
+    out = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, m in reader.iter_decoded_messages(topics=["/rpl/action/lower", "/rpl/action/upper"]):
+            out[(channel.topic, m.state_tick)] = (bytes(m.joint_indices), list(m.q), list(m.kp), list(m.kd))
+    return out
+
+
+def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_targets(tmp_path):
+    """Record a lockstep walk; replay its robot state, commands and clock into a fresh policy
+    node with `rpl-mcap play`, in lockstep with it (each recorded target pair is awaited from the
+    live policy before the next state goes out); the targets it computes are bit-identical to
+    the recorded ones."""
+    run_dir = tmp_path / "walk"
+    code, summary, out = launch(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_walk_fwd",
+                                "--duration", "4")
+    assert code == 0, out[-4000:]
+    recorded = _actions(run_dir / "recording.mcap")
+    assert len(recorded) == 2 * summary["control_steps"] > 300
+    domain = str(next(_domains))
+    net = ["--domain-id", domain, "--network", "loopback"]
+    rec_cfg = tmp_path / "actions.yaml"
+    rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
+                       "    - {topic: /rpl/action/lower, type: rpl_msgs/msg/JointTargets}\n"
+                       "    - {topic: /rpl/action/upper, type: rpl_msgs/msg/JointTargets}\n")
+    logs = {n: open(tmp_path / f"{n}.log", "w+") for n in ("recorder", "policy")}
+    procs = [
+        subprocess.Popen([str(bin_dir() / "rpl-record"), "--config", str(rec_cfg), "--output",
+                          str(tmp_path / "replayed.mcap"), *net], stdout=logs["recorder"], stderr=subprocess.STDOUT),
+        subprocess.Popen([str(bin_dir() / "rpl-policy"), "--config", str(REPO / "config/policies/falcon_g1_29dof.yaml"),
+                          *net, "--use-sim-time", "--set", "node.command_timing=stamped",
+                          "--set", "node.lockstep.wait_for_commands=true"],
+                         stdout=logs["policy"], stderr=subprocess.STDOUT),
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while "recording" not in (tmp_path / "recorder.log").read_text():
+            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "nodes did not start"
+            time.sleep(0.1)
+        play = subprocess.run([str(bin_dir() / "rpl-mcap"), "play", str(run_dir / "recording.mcap"),
+                               "--topic", "/rpl/state", "--topic", "/rpl/cmd/locomotion",
+                               "--topic", "/rpl/cmd/upper_body", "--topic", "/clock",
+                               "--await", "/rpl/action/lower", "--await", "/rpl/action/upper", "--rate", "0",
+                               "--order", "publish",
+                               "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=180)
+        assert play.returncode == 0, play.stdout + play.stderr
+        assert "(0 failed)" in play.stdout, play.stdout
+        time.sleep(0.5)  # the last targets reach the recorder
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(timeout=30)
+    replayed = _actions(tmp_path / "replayed.mcap")
+    assert set(replayed) == set(recorded), (len(replayed), len(recorded))
+    differ = [k for k in recorded if replayed[k] != recorded[k]]
+    assert not differ, f"{len(differ)} targets differ, first {differ[:3]}"

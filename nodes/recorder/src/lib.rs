@@ -10,12 +10,14 @@
 //! - [`Writer`]: the sink on its own thread behind a bounded queue: a full queue drops the
 //!   message and counts it, it never blocks the receiving loop.
 //!
+//! - [`play`]: what a replay publishes and when (selection, remapping, rate, steps).
 //! - [`recover::recover`]: rewrites a file cut by a crash (readable up to its last complete chunk;
 //!   chunks are closed at least every `flush_period`) into a complete, indexed one.
 //!
 //! What it does not do (yet): record every discovered topic without a configured type, split
-//! files, replay.
+//! files, export datasets.
 
+pub mod play;
 pub mod recover;
 
 use std::{
@@ -45,6 +47,9 @@ pub enum RecorderError {
         /// What failed.
         message: String,
     },
+    /// A recording could not be read (not MCAP, cut, a topic it lacks...).
+    #[error("reading the recording: {0}")]
+    Read(String),
     /// A configured type is not one the stack knows.
     #[error("topic {topic}: unknown message type {type_name} (see `rpl msg list`)")]
     UnknownType {
