@@ -185,3 +185,24 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
     assert set(replayed) == set(recorded), (len(replayed), len(recorded))
     differ = [k for k in recorded if replayed[k] != recorded[k]]
     assert not differ, f"{len(differ)} targets differ, first {differ[:3]}"
+
+
+def test_export_gives_numpy_the_recorded_fields(recorded, tmp_path):
+    run_dir, summary = recorded
+    out = tmp_path / "episode.npz"
+    p = subprocess.run([str(bin_dir() / "rpl-mcap"), "export", str(run_dir / "recording.mcap"),
+                        "--topic", "/rpl/state", "--topic", "/lowstate", "--topic", "/rpl/action/lower", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    data = np.load(out)
+    ticks = summary["last_tick"] + 1
+    assert data["rpl/state/q"].shape == (ticks, 29)
+    assert data["lowstate/motor_state.q"].shape == (ticks, 35)
+    assert np.all(np.diff(data["rpl/state/log_time"].astype(np.int64)) >= 0)
+    assert data["rpl/action/lower/q"].shape[0] == summary["control_steps"]
+    # The same values an independent reader decodes.
+    with open(run_dir / "recording.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        q = np.array([list(m.q) for _, _, _, m in reader.iter_decoded_messages(topics=["/rpl/state"])])
+    assert np.array_equal(np.float32(data["rpl/state/q"]), np.float32(q))
+    assert np.array_equal(data["rpl/state/tick"], np.arange(ticks))

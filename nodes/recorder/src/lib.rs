@@ -10,13 +10,15 @@
 //! - [`Writer`]: the sink on its own thread behind a bounded queue: a full queue drops the
 //!   message and counts it, it never blocks the receiving loop.
 //!
+//! - [`export`]: topics as per-field arrays in an `.npz`, for training.
 //! - [`play`]: what a replay publishes and when (selection, remapping, rate, steps).
 //! - [`recover::recover`]: rewrites a file cut by a crash (readable up to its last complete chunk;
 //!   chunks are closed at least every `flush_period`) into a complete, indexed one.
 //!
 //! What it does not do (yet): record every discovered topic without a configured type, split
-//! files, export datasets.
+//! files.
 
+pub mod export;
 pub mod play;
 pub mod recover;
 

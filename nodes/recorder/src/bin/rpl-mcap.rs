@@ -38,6 +38,19 @@ enum Cmd {
         #[arg(long, default_value = "zstd")]
         compression: String,
     },
+    /// Exports topics to an `.npz` of per-field arrays for training (numpy opens it): one
+    /// array per numeric field, `<topic>/<field>`, plus `<topic>/log_time` and
+    /// `<topic>/publish_time`; 32FC1 images as `<topic>/depth` [n, h, w].
+    Export {
+        /// The recording (complete).
+        file: PathBuf,
+        /// Topic to export (repeatable; default: all).
+        #[arg(long = "topic", value_name = "TOPIC")]
+        topics: Vec<String>,
+        /// Where to write (default: `<file stem>.npz` beside it).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
     /// Topics, types, message counts and time span of a complete file.
     Info {
         /// The file.
@@ -400,6 +413,35 @@ fn main() -> anyhow::Result<()> {
             );
             for (topic, n) in &found.messages {
                 println!("  {n:8}  {topic}");
+            }
+        }
+        Cmd::Export { file, topics, output } => {
+            let output = output.unwrap_or_else(|| file.with_extension("npz"));
+            let bytes =
+                std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            let sel = Selection { topics, ..Selection::default() };
+            let arrays = rpl_recorder::export::arrays(&bytes, &sel)
+                .with_context(|| file.display().to_string())?;
+            let out = std::fs::File::create(&output)
+                .with_context(|| format!("creating {}", output.display()))?;
+            rpl_recorder::export::write_npz(&arrays, std::io::BufWriter::new(out))
+                .with_context(|| format!("writing {}", output.display()))?;
+            println!("wrote {}:", output.display());
+            for (topic, a) in &arrays {
+                println!(
+                    "  {topic}: {} messages, {} columns{}{}",
+                    a.count,
+                    a.columns.len(),
+                    if a.depth.is_some() { ", depth images" } else { "" },
+                    if a.ragged.is_empty() {
+                        String::new()
+                    } else {
+                        format!(
+                            " (left out, length varies: {})",
+                            a.ragged.iter().cloned().collect::<Vec<_>>().join(", ")
+                        )
+                    }
+                );
             }
         }
         Cmd::Info { file } => {
