@@ -9,6 +9,7 @@ recorder:
   chunk_size: 1048576      # uncompressed bytes per chunk
   flush_period: 1.0        # s: a chunk is closed at least this often (a crash loses at most this)
   queue: 16384             # messages the writer may lag before drops (counted)
+  split: {max_bytes: 0, max_duration: 0.0}   # 0: one file; else recording_1.mcap, ... per limit
   topics:
     - {topic: rt/lowstate, type: unitree_hg/msg/LowState}
     - {topic: rt/lowcmd, type: unitree_hg/msg/LowCmd}

@@ -15,8 +15,8 @@
 //! - [`recover::recover`]: rewrites a file cut by a crash (readable up to its last complete chunk;
 //!   chunks are closed at least every `flush_period`) into a complete, indexed one.
 //!
-//! What it does not do (yet): record every discovered topic without a configured type, split
-//! files.
+//! Files can be split by size or duration ([`SplitConfig`]). What it does not do (yet): record
+//! every discovered topic without a configured type.
 
 pub mod export;
 pub mod play;
@@ -126,6 +126,30 @@ pub struct RecorderConfig {
     /// Extra metadata written into the file (`rpl_recorder` record), e.g. robot and policy.
     #[serde(default)]
     pub metadata: BTreeMap<String, String>,
+    /// Splitting into several files (off by default).
+    #[serde(default)]
+    pub split: SplitConfig,
+}
+
+/// When a recording goes on in a new file: `recording.mcap`, then `recording_1.mcap`,
+/// `recording_2.mcap`... Each file is complete on its own (schemas, channels, metadata with its
+/// `split_index`). 0 turns a limit off.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SplitConfig {
+    /// Uncompressed message bytes per file.
+    #[serde(default)]
+    pub max_bytes: u64,
+    /// Seconds of log time per file.
+    #[serde(default)]
+    pub max_duration: f64,
+}
+
+impl SplitConfig {
+    /// Whether any limit is on.
+    pub fn enabled(&self) -> bool {
+        self.max_bytes > 0 || self.max_duration > 0.0
+    }
 }
 
 fn d_output() -> String {
@@ -158,6 +182,12 @@ impl Validate for RecorderConfig {
         if self.topics.is_empty() {
             return Err(KeyError::new("topics", "needs at least one topic"));
         }
+        if !(self.split.max_duration.is_finite() && self.split.max_duration >= 0.0) {
+            return Err(KeyError::new("split.max_duration", "must be >= 0 s (0: no limit)"));
+        }
+        if self.split.max_bytes > 0 && self.split.max_bytes < self.chunk_size {
+            return Err(KeyError::new("split.max_bytes", "must be at least chunk_size (or 0)"));
+        }
         for (i, t) in self.topics.iter().enumerate() {
             if rpl_msgs::find_type(&t.type_name).is_none() {
                 return Err(KeyError::new(
@@ -183,14 +213,28 @@ pub struct TopicCount {
     pub bytes: u64,
 }
 
-/// Writes an MCAP file.
+/// Opens the next file of a split recording (its index: 1, 2, ...).
+pub type OpenNext<W> = Box<dyn FnMut(u32) -> std::io::Result<(W, String)> + Send>;
+
+/// Writes an MCAP file (or, with [`McapSink::split`], a sequence of them).
 pub struct McapSink<W: Write + Seek> {
     path: String,
     writer: mcap::Writer<W>,
+    options: mcap::WriteOptions,
+    metadata: BTreeMap<String, String>,
     channels: HashMap<String, u16>,
+    /// Channel id -> (schema id, ROS topic, type), to repeat them in the next file.
+    registered: BTreeMap<u16, (u16, String, &'static TypeDescription)>,
     sequence: HashMap<u16, u32>,
     counts: BTreeMap<String, TopicCount>,
     names: HashMap<u16, String>,
+    split: SplitConfig,
+    open_next: Option<OpenNext<W>>,
+    /// Index of the current file, its message bytes and first log time.
+    file_index: u32,
+    file_bytes: u64,
+    file_start: Option<u64>,
+    files: Vec<String>,
 }
 
 impl<W: Write + Seek> McapSink<W> {
@@ -214,7 +258,7 @@ impl<W: Write + Seek> McapSink<W> {
                 CompressionKind::Lz4 => Some(mcap::Compression::Lz4),
                 CompressionKind::None => None,
             });
-        let mut writer = mcap::Writer::with_options(w, opts).map_err(err)?;
+        let mut writer = mcap::Writer::with_options(w, opts.clone()).map_err(err)?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "rpl_recorder".into(),
@@ -224,11 +268,77 @@ impl<W: Write + Seek> McapSink<W> {
         Ok(McapSink {
             path: path.into(),
             writer,
+            options: opts,
+            metadata: metadata.clone(),
             channels: HashMap::new(),
+            registered: BTreeMap::new(),
             sequence: HashMap::new(),
             counts: BTreeMap::new(),
             names: HashMap::new(),
+            split: SplitConfig::default(),
+            open_next: None,
+            file_index: 0,
+            file_bytes: 0,
+            file_start: None,
+            files: vec![path.into()],
         })
+    }
+
+    /// Goes on in a new file (from `open_next`) whenever the current one reaches a limit of
+    /// `split`.
+    pub fn split(mut self, split: SplitConfig, open_next: OpenNext<W>) -> Self {
+        self.split = split;
+        self.open_next = Some(open_next);
+        self
+    }
+
+    /// The files written so far (the first is the one given to [`McapSink::new`]).
+    pub fn files(&self) -> &[String] {
+        &self.files
+    }
+
+    /// Finishes the current file and starts the next one with the same schemas, channels
+    /// (same ids) and metadata (plus its `split_index`).
+    fn rotate(&mut self) -> Result<(), RecorderError> {
+        let Some(open) = self.open_next.as_mut() else { return Ok(()) };
+        let index = self.file_index + 1;
+        let (w, name) = open(index).map_err(|e| RecorderError::Write {
+            path: format!("{} (file {index} of the split)", self.path),
+            message: e.to_string(),
+        })?;
+        let mut next =
+            mcap::Writer::with_options(w, self.options.clone()).map_err(|e| self.err(e))?;
+        let mut meta = self.metadata.clone();
+        meta.insert("split_index".into(), index.to_string());
+        next.write_metadata(&mcap::records::Metadata {
+            name: "rpl_recorder".into(),
+            metadata: meta,
+        })
+        .map_err(|e| self.err(e))?;
+        for (id, (schema, topic, ty)) in &self.registered {
+            next.add_schema_with_id(
+                *schema,
+                ty.full_name,
+                "ros2msg",
+                ty.ros2msg_schema().as_bytes(),
+            )
+            .map_err(|e| self.err(e))?;
+            next.add_channel_with_id(*id, *schema, topic, "cdr", &BTreeMap::new())
+                .map_err(|e| self.err(e))?;
+        }
+        let mut old = std::mem::replace(&mut self.writer, next);
+        old.finish().map_err(|e| self.err(e))?;
+        old.into_inner().flush().map_err(|e| RecorderError::Write {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        tracing::info!(file = %name, index, "recording goes on in a new file");
+        self.path = name.clone();
+        self.files.push(name);
+        self.file_index = index;
+        self.file_bytes = 0;
+        self.file_start = None;
+        Ok(())
     }
 
     fn err(&self, e: mcap::McapError) -> RecorderError {
@@ -254,6 +364,7 @@ impl<W: Write + Seek> McapSink<W> {
             .writer
             .add_channel(schema, &ros, "cdr", &BTreeMap::new())
             .map_err(|e| self.err(e))?;
+        self.registered.insert(id, (schema, ros.clone(), ty));
         self.channels.insert(ros.clone(), id);
         self.names.insert(id, ros.clone());
         self.counts.insert(ros, TopicCount::default());
@@ -268,6 +379,19 @@ impl<W: Write + Seek> McapSink<W> {
         publish_time_ns: u64,
         data: &[u8],
     ) -> Result<(), RecorderError> {
+        if self.open_next.is_some() && self.file_bytes > 0 {
+            let full = self.split.max_bytes > 0
+                && self.file_bytes + data.len() as u64 > self.split.max_bytes;
+            let long = self.split.max_duration > 0.0
+                && self.file_start.is_some_and(|t0| {
+                    log_time_ns.saturating_sub(t0) as f64 * 1e-9 >= self.split.max_duration
+                });
+            if full || long {
+                self.rotate()?;
+            }
+        }
+        self.file_bytes += data.len() as u64;
+        self.file_start.get_or_insert(log_time_ns);
         let seq = self.sequence.entry(channel).or_insert(0);
         *seq = seq.wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -466,6 +590,85 @@ mod tests {
         let _ = w.finish();
     }
 
+    /// A file in memory that outlives the sink's writer.
+    #[derive(Clone, Default)]
+    struct MemFile(Arc<std::sync::Mutex<Cursor<Vec<u8>>>>);
+
+    impl Write for MemFile {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().expect("lock").write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for MemFile {
+        fn seek(&mut self, p: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.0.lock().expect("lock").seek(p)
+        }
+    }
+
+    #[test]
+    fn a_split_recording_is_a_sequence_of_complete_files() {
+        let files: Arc<std::sync::Mutex<Vec<MemFile>>> = Arc::default();
+        let first = MemFile::default();
+        files.lock().expect("lock").push(first.clone());
+        let mut meta = BTreeMap::new();
+        meta.insert("policy".to_string(), "falcon".to_string());
+        let f = files.clone();
+        let mut sink = McapSink::new(first, "rec.mcap", CompressionKind::Zstd, 4096, &meta)
+            .expect("sink")
+            .split(
+                SplitConfig { max_bytes: 0, max_duration: 1.0 },
+                Box::new(move |i| {
+                    let m = MemFile::default();
+                    f.lock().expect("lock").push(m.clone());
+                    Ok((m, format!("rec_{i}.mcap")))
+                }),
+            );
+        let ls = sink.channel("rt/lowstate", LowState::TYPE).expect("channel");
+        let st = sink.channel("/rpl/bridge/status", BridgeStatus::TYPE).expect("channel");
+        // 2.5 s of LowState at 100 Hz, one status at the start: three files of 1 s.
+        for k in 0..250u32 {
+            let t = u64::from(k) * 10_000_000;
+            let m = rpl_runtime::cdr::encode(&LowState { tick: k, ..LowState::default() })
+                .expect("cdr");
+            sink.write(ls, t, t, &m).expect("write");
+            if k == 0 {
+                let b = rpl_runtime::cdr::encode(&BridgeStatus::default()).expect("cdr");
+                sink.write(st, t, t, &b).expect("write");
+            }
+        }
+        assert_eq!(sink.files(), ["rec.mcap", "rec_1.mcap", "rec_2.mcap"]);
+        let counts = sink.finish().expect("finish");
+        assert_eq!(counts["/lowstate"].written, 250, "counted over all files");
+        let files = files.lock().expect("lock");
+        let mut ticks = Vec::new();
+        for (i, f) in files.iter().enumerate() {
+            let bytes = f.0.lock().expect("lock").get_ref().clone();
+            let summary = mcap::Summary::read(&bytes).expect("ok").expect("each file is complete");
+            let index = summary.metadata_indexes.first().expect("metadata");
+            let m = mcap::read::metadata(&bytes, index).expect("metadata");
+            assert_eq!(m.metadata["policy"], "falcon");
+            assert_eq!(
+                m.metadata.get("split_index").map(String::as_str),
+                (i > 0).then(|| i.to_string()).as_deref()
+            );
+            let mut n = 0;
+            for msg in mcap::MessageStream::new(&bytes).expect("stream") {
+                let msg = msg.expect("message");
+                if msg.channel.topic == "/lowstate" {
+                    let s: LowState = rpl_runtime::cdr::decode(&msg.data).expect("decodes");
+                    ticks.push(s.tick);
+                    n += 1;
+                }
+            }
+            assert_eq!(n, if i < 2 { 100 } else { 50 }, "file {i}");
+        }
+        assert_eq!(ticks, (0..250).collect::<Vec<_>>(), "nothing lost or repeated at the seams");
+    }
+
     #[test]
     fn config_errors_name_the_key() {
         let cfg: RecorderConfig = serde_yaml_ng::from_str(
@@ -478,5 +681,10 @@ mod tests {
         )
         .expect("yaml");
         assert_eq!(cfg.validate().expect_err("twice").key, "topics[1].topic");
+        let cfg: RecorderConfig = serde_yaml_ng::from_str(
+            "topics: [{topic: rt/lowstate, type: unitree_hg/msg/LowState}]\nsplit: {max_duration: -1}",
+        )
+        .expect("yaml");
+        assert_eq!(cfg.validate().expect_err("negative").key, "split.max_duration");
     }
 }

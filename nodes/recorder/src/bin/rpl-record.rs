@@ -127,6 +127,19 @@ fn main() -> anyhow::Result<()> {
         cfg.chunk_size,
         &metadata,
     )?;
+    if cfg.split.enabled() {
+        // recording.mcap, then recording_1.mcap, recording_2.mcap... beside it.
+        let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let base = output.clone();
+        sink = sink.split(
+            cfg.split,
+            Box::new(move |i| {
+                let next = base.with_file_name(format!("{stem}_{i}.mcap"));
+                let f = std::fs::File::create(&next)?;
+                Ok((std::io::BufWriter::with_capacity(1 << 20, f), next.display().to_string()))
+            }),
+        );
+    }
     let mut node = RplNode::start("/rpl", "recorder", &file.runtime, &args.common)?;
     let mut waiter = node.waiter()?;
     let mut taps: Vec<(String, Box<dyn Tap>, u64)> = Vec::new();
