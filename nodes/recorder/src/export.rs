@@ -3,12 +3,12 @@
 //! numpy opens (`np.load`). One file is one episode (a run folder records one).
 //!
 //! Array names: `<topic>/<field path>`, the topic without its leading `/`, nested fields joined
-//! with `.`, e.g. `rpl/state/q` ([n, 29]), `lowstate/motor_state.q` ([n, 35]),
-//! `rpl/state/header.stamp.sec` ([n]). Fixed-size arrays of structs become one column per field
+//! with `.`, e.g. `rpl/state/q` (`[n, 29]`), `lowstate/motor_state.q` (`[n, 35]`),
+//! `rpl/state/header.stamp.sec` (`[n]`). Fixed-size arrays of structs become one column per field
 //! (`motor_state.q`, `motor_state.dq`, ...). Every column is float64 (exact for the f32, u32 and
 //! i32 fields of the stack's messages); `<topic>/log_time` and `<topic>/publish_time` are uint64
 //! nanoseconds. 32-bit float images (`sensor_msgs/Image` 32FC1, the ZED depth encoding) become
-//! `<topic>/depth` float32 [n, height, width] instead of a byte column. Strings are left out;
+//! `<topic>/depth` float32 `[n, height, width]` instead of a byte column. Strings are left out;
 //! a field whose length changes between messages is left out and reported.
 
 use std::{

@@ -40,7 +40,7 @@ enum Cmd {
     },
     /// Exports topics to an `.npz` of per-field arrays for training (numpy opens it): one
     /// array per numeric field, `<topic>/<field>`, plus `<topic>/log_time` and
-    /// `<topic>/publish_time`; 32FC1 images as `<topic>/depth` [n, h, w].
+    /// `<topic>/publish_time`; 32FC1 images as `<topic>/depth` `[n, h, w]`.
     Export {
         /// The recording (complete).
         file: PathBuf,
