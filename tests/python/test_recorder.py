@@ -206,3 +206,35 @@ def test_export_gives_numpy_the_recorded_fields(recorded, tmp_path):
         q = np.array([list(m.q) for _, _, _, m in reader.iter_decoded_messages(topics=["/rpl/state"])])
     assert np.array_equal(np.float32(data["rpl/state/q"]), np.float32(q))
     assert np.array_equal(data["rpl/state/tick"], np.arange(ticks))
+
+
+def test_discover_records_every_topic_the_graph_publishes(tmp_path):
+    """With `discover: true` and no topic list, the recorder finds the graph's topics by
+    discovery and records them (each from the moment it was found); split every 2 s of sim time,
+    the files are each a complete bag that both readers open and decode."""
+    run_dir = tmp_path / "discover"
+    code, summary, out = launch(run_dir, "--profile", "falcon_sim", "--scenario", "falcon_stand",
+                                "--set", "recorder:recorder.discover=true", "--set", "recorder:recorder.topics=[]",
+                                "--set", "recorder:recorder.split.max_duration=2")
+    assert code == 0, out[-4000:]
+    files = [run_dir / "recording.mcap", run_dir / "recording_1.mcap", run_dir / "recording_2.mcap"]
+    assert sorted(run_dir.glob("*.mcap")) == sorted(files)
+    counts = {}
+    for path in files:
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            assert {m.name for m in reader.iter_metadata()} == {"rpl_recorder"}
+            mine = {}
+            for _, channel, _, decoded in reader.iter_decoded_messages():
+                assert decoded is not None
+                mine[channel.topic] = mine.get(channel.topic, 0) + 1
+        with AnyReader([path]) as r:
+            assert {c.topic: c.msgcount for c in r.connections if c.msgcount} == mine, path
+            assert sum(1 for c, _, raw in r.messages() if r.deserialize(raw, c.msgtype) is not None) == sum(mine.values())
+        for k, v in mine.items():
+            counts[k] = counts.get(k, 0) + v
+    for topic in ("/lowstate", "/lowcmd", "/rpl/state", "/rpl/action/lower", "/rpl/cmd/locomotion", "/clock",
+                  "/rpl/sim/ground_truth", "/rpl/bridge/status", "/rpl/health"):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+    # The sim starts last; what it sent before the recorder found its writers is not there.
+    assert counts["/lowstate"] >= 0.5 * (summary["last_tick"] + 1), counts

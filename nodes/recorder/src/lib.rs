@@ -15,8 +15,9 @@
 //! - [`recover::recover`]: rewrites a file cut by a crash (readable up to its last complete chunk;
 //!   chunks are closed at least every `flush_period`) into a complete, indexed one.
 //!
-//! Files can be split by size or duration ([`SplitConfig`]). What it does not do (yet): record
-//! every discovered topic without a configured type.
+//! Files can be split by size or duration ([`SplitConfig`]); besides the configured topics it can
+//! record every discovered one whose type the stack knows (`discover`). It does not record
+//! types it does not know (no dynamic types) and reads no ROS 2 bag (`.db3`) files.
 
 pub mod export;
 pub mod play;
@@ -122,7 +123,13 @@ pub struct RecorderConfig {
     #[serde(default = "d_queue")]
     pub queue: usize,
     /// The topics.
+    #[serde(default)]
     pub topics: Vec<TopicSpec>,
+    /// Also record every ROS 2 topic that discovery finds a writer of and whose type the stack
+    /// knows (checked every 0.1 s; QoS `monitor`). Messages sent before a topic is found are
+    /// not recorded.
+    #[serde(default)]
+    pub discover: bool,
     /// Extra metadata written into the file (`rpl_recorder` record), e.g. robot and policy.
     #[serde(default)]
     pub metadata: BTreeMap<String, String>,
@@ -179,8 +186,8 @@ impl Validate for RecorderConfig {
         if self.queue == 0 {
             return Err(KeyError::new("queue", "must be at least 1"));
         }
-        if self.topics.is_empty() {
-            return Err(KeyError::new("topics", "needs at least one topic"));
+        if self.topics.is_empty() && !self.discover {
+            return Err(KeyError::new("topics", "needs at least one topic (or discover: true)"));
         }
         if !(self.split.max_duration.is_finite() && self.split.max_duration >= 0.0) {
             return Err(KeyError::new("split.max_duration", "must be >= 0 s (0: no limit)"));
@@ -371,6 +378,34 @@ impl<W: Write + Seek> McapSink<W> {
         Ok(id)
     }
 
+    /// Adds channel `id` for `topic` (any spelling) with type `ty`, for a topic found after
+    /// recording started (ids from [`McapSink::next_channel_id`] upwards).
+    pub fn channel_with_id(
+        &mut self,
+        id: u16,
+        topic: &str,
+        ty: &'static TypeDescription,
+    ) -> Result<(), RecorderError> {
+        let ros = rpl_runtime::dds::ros_topic(topic);
+        let schema = self
+            .writer
+            .add_schema(ty.full_name, "ros2msg", ty.ros2msg_schema().as_bytes())
+            .map_err(|e| self.err(e))?;
+        self.writer
+            .add_channel_with_id(id, schema, &ros, "cdr", &BTreeMap::new())
+            .map_err(|e| self.err(e))?;
+        self.registered.insert(id, (schema, ros.clone(), ty));
+        self.channels.insert(ros.clone(), id);
+        self.names.insert(id, ros.clone());
+        self.counts.insert(ros, TopicCount::default());
+        Ok(())
+    }
+
+    /// The first channel id not in use.
+    pub fn next_channel_id(&self) -> u16 {
+        self.registered.keys().next_back().map_or(1, |k| k + 1)
+    }
+
     /// Writes one message (CDR with its encapsulation header) on `channel`.
     pub fn write(
         &mut self,
@@ -450,9 +485,15 @@ pub struct WriterCounts {
     pub errors: AtomicU64,
 }
 
+/// What the writer thread is sent.
+enum Item {
+    Record(Record),
+    Channel { id: u16, topic: String, ty: &'static TypeDescription },
+}
+
 /// The sink on its own thread behind a bounded queue.
 pub struct Writer {
-    tx: Option<mpsc::SyncSender<Record>>,
+    tx: Option<mpsc::SyncSender<Item>>,
     thread: Option<JoinHandle<Result<BTreeMap<String, TopicCount>, RecorderError>>>,
     counts: Arc<WriterCounts>,
 }
@@ -465,7 +506,7 @@ impl Writer {
         queue: usize,
         flush_period: Duration,
     ) -> Writer {
-        let (tx, rx) = mpsc::sync_channel::<Record>(queue);
+        let (tx, rx) = mpsc::sync_channel::<Item>(queue);
         let counts = Arc::new(WriterCounts::default());
         let c = counts.clone();
         let thread = std::thread::Builder::new()
@@ -474,7 +515,13 @@ impl Writer {
                 let mut last_flush = Instant::now();
                 loop {
                     match rx.recv_timeout(flush_period) {
-                        Ok(r) => match sink.write(r.channel, r.log_time, r.publish_time, &r.data) {
+                        Ok(Item::Channel { id, topic, ty }) => {
+                            if let Err(e) = sink.channel_with_id(id, &topic, ty) {
+                                c.errors.fetch_add(1, Ordering::Relaxed);
+                                tracing::error!(error = %e, %topic, "cannot add the channel");
+                            }
+                        }
+                        Ok(Item::Record(r)) => match sink.write(r.channel, r.log_time, r.publish_time, &r.data) {
                             Ok(()) => {
                                 c.written.fetch_add(1, Ordering::Relaxed);
                             }
@@ -501,9 +548,17 @@ impl Writer {
         Writer { tx: Some(tx), thread, counts }
     }
 
+    /// Adds channel `id` (see [`McapSink::channel_with_id`]) before the records that use it.
+    /// Waits for room in the queue: channels are added rarely and must not be lost.
+    pub fn add_channel(&self, id: u16, topic: &str, ty: &'static TypeDescription) -> bool {
+        self.tx
+            .as_ref()
+            .is_some_and(|tx| tx.send(Item::Channel { id, topic: topic.into(), ty }).is_ok())
+    }
+
     /// Queues a record; a full queue drops it (counted). Never blocks.
     pub fn push(&self, r: Record) -> bool {
-        let ok = self.tx.as_ref().is_some_and(|tx| tx.try_send(r).is_ok());
+        let ok = self.tx.as_ref().is_some_and(|tx| tx.try_send(Item::Record(r)).is_ok());
         if !ok {
             self.counts.dropped.fetch_add(1, Ordering::Relaxed);
         }

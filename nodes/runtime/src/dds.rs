@@ -204,6 +204,37 @@ pub fn discovered_writers(context: &Context, topic: &str) -> Result<usize, Runti
         .count())
 }
 
+/// The ROS 2 name of a DDS type name (`rpl_msgs::msg::dds_::RobotState_` ->
+/// `rpl_msgs/msg/RobotState`), if it follows the ROS 2 convention.
+pub fn ros_type(dds_type: &str) -> Option<String> {
+    let mut parts = dds_type.split("::");
+    let (pkg, kind, dds, name) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
+    if parts.next().is_some() || dds != "dds_" || pkg.is_empty() || kind.is_empty() {
+        return None;
+    }
+    let name = name.strip_suffix('_').filter(|n| !n.is_empty())?;
+    Some(format!("{pkg}/{kind}/{name}"))
+}
+
+/// The ROS 2 topics that discovered writers publish, with their ROS 2 types, e.g.
+/// (`/rpl/state`, `rpl_msgs/msg/RobotState`); sorted, each once. DDS topics outside the ROS 2
+/// convention (no `rt/` prefix, or a type name that is not `pkg::msg::dds_::Type_`) are left out.
+pub fn discovered_publications(context: &Context) -> Vec<(String, String)> {
+    let mut v: Vec<(String, String)> = context
+        .domain_participant()
+        .discovered_writers()
+        .iter()
+        .filter_map(|w| {
+            let t = &w.publication_topic_data;
+            let topic = t.topic_name.strip_prefix("rt/")?;
+            Some((format!("/{topic}"), ros_type(&t.type_name)?))
+        })
+        .collect();
+    v.sort();
+    v.dedup();
+    v
+}
+
 /// Creates the DDS topic for `M` under `topic`.
 pub(crate) fn create_topic<M: RosMessage>(
     node: &mut Node,
@@ -311,6 +342,16 @@ mod tests {
         assert_eq!(ros_topic("rt/lowcmd"), "/lowcmd");
         assert_eq!(ros_topic("/rpl/state"), "/rpl/state");
         assert_eq!(ros_topic("clock"), "/clock");
+        assert_eq!(
+            ros_type("rpl_msgs::msg::dds_::RobotState_").as_deref(),
+            Some("rpl_msgs/msg/RobotState")
+        );
+        assert_eq!(
+            ros_type("unitree_hg::msg::dds_::LowState_").as_deref(),
+            Some("unitree_hg/msg/LowState")
+        );
+        assert_eq!(ros_type("DDS::ParticipantEntitiesInfo"), None);
+        assert_eq!(ros_type("a::msg::dds_::_"), None);
         for n in ["loopback", "all", "eth0", "192.168.123.10,127.0.0.1"] {
             let parsed: Network = n.parse().expect("parses");
             assert_eq!(parsed.to_string(), n, "Display round-trips");

@@ -80,18 +80,18 @@ impl<M: RosMessage> Tap for TypedTap<M> {
     }
 }
 
-struct Subscribe<'a, W: std::io::Write + std::io::Seek> {
+struct Subscribe<'a> {
     node: &'a mut RplNode,
     waiter: &'a mut Waiter,
-    sink: &'a mut McapSink<W>,
+    channel: u16,
     topic: &'a str,
     qos: Qos,
 }
 
-impl<W: std::io::Write + std::io::Seek> MessageVisitor for Subscribe<'_, W> {
+impl MessageVisitor for Subscribe<'_> {
     type Output = anyhow::Result<Box<dyn Tap>>;
     fn visit<M: RosMessage>(self) -> Self::Output {
-        let channel = self.sink.channel(self.topic, M::TYPE)?;
+        let channel = self.channel;
         let mut sub = self.node.subscription::<M>(self.topic, self.qos)?;
         self.waiter.register(&mut sub)?;
         Ok(Box::new(TypedTap { sub, channel, buf: Vec::with_capacity(1024) }))
@@ -149,17 +149,16 @@ fn main() -> anyhow::Result<()> {
             TopicQos::Latched => Qos::Latched,
             TopicQos::Sensor => Qos::Sensor,
         };
-        let visit = Subscribe {
-            node: &mut node,
-            waiter: &mut waiter,
-            sink: &mut sink,
-            topic: &t.topic,
-            qos,
-        };
+        let ty = rpl_msgs::find_type(&t.type_name)
+            .ok_or_else(|| anyhow::anyhow!("topic {}: unknown type {}", t.topic, t.type_name))?;
+        let channel = sink.channel(&t.topic, ty)?;
+        let visit =
+            Subscribe { node: &mut node, waiter: &mut waiter, channel, topic: &t.topic, qos };
         let tap = rpl_msgs::visit_type(&t.type_name, visit)
             .ok_or_else(|| anyhow::anyhow!("topic {}: unknown type {}", t.topic, t.type_name))??;
-        taps.push((t.topic.clone(), tap, 0));
+        taps.push((rpl_runtime::dds::ros_topic(&t.topic), tap, 0));
     }
+    let mut next_channel = sink.next_channel_id();
     let writer = Writer::spawn(sink, cfg.queue, Duration::from_secs_f64(cfg.flush_period));
     tracing::info!(
         output = %path,
@@ -177,7 +176,37 @@ fn main() -> anyhow::Result<()> {
             ("malformed", taps.iter().map(|t| t.1.malformed()).sum()),
         ]
     };
+    let mut last_discovery: Option<std::time::Instant> = None;
+    let mut unknown = std::collections::BTreeSet::new();
     loop {
+        if cfg.discover && last_discovery.is_none_or(|t| t.elapsed() >= Duration::from_millis(100))
+        {
+            last_discovery = Some(std::time::Instant::now());
+            for (topic, type_name) in rpl_runtime::dds::discovered_publications(node.context()) {
+                if taps.iter().any(|(t, _, _)| *t == topic) || unknown.contains(&topic) {
+                    continue;
+                }
+                let Some(ty) = rpl_msgs::find_type(&type_name) else {
+                    tracing::info!(%topic, type_name, "not recorded: a type the stack does not know");
+                    unknown.insert(topic);
+                    continue;
+                };
+                let channel = next_channel;
+                next_channel += 1;
+                writer.add_channel(channel, &topic, ty);
+                let visit = Subscribe {
+                    node: &mut node,
+                    waiter: &mut waiter,
+                    channel,
+                    topic: &topic,
+                    qos: Qos::Monitor,
+                };
+                let tap = rpl_msgs::visit_type(&type_name, visit)
+                    .ok_or_else(|| anyhow::anyhow!("topic {topic}: unknown type {type_name}"))??;
+                tracing::info!(%topic, type_name, "discovered: recording it");
+                taps.push((topic, tap, 0));
+            }
+        }
         let c = counters(&taps, &writer);
         let wake = node.wait(&mut waiter, Some(Duration::from_millis(100)), &c)?;
         let now = node.clock().now_ns().max(0) as u64;
