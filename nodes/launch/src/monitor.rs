@@ -309,6 +309,9 @@ pub struct Monitor {
     state_src: VecDeque<(u32, f64)>,
     /// Per control tick: target topics delivered, latest source time.
     step_targets: BTreeMap<u32, (u32, f64)>,
+    /// Complete target sets whose LowState has not been seen yet (a LowState datagram to the
+    /// monitor can be sent after the targets computed from it), by tick: their source time.
+    early_targets: BTreeMap<u32, f64>,
     commands: BTreeMap<u64, Command>,
     lowcmd_src: VecDeque<f64>,
     awaiting_cmd: VecDeque<(f64, f64)>,
@@ -349,6 +352,7 @@ impl Monitor {
             horizon,
             pending: BTreeMap::new(),
             state_src: VecDeque::with_capacity(LATENCY_WINDOW + 1),
+            early_targets: BTreeMap::new(),
             step_targets: BTreeMap::new(),
             commands: BTreeMap::new(),
             lowcmd_src: VecDeque::new(),
@@ -408,6 +412,9 @@ impl Monitor {
             if self.state_src.len() > LATENCY_WINDOW {
                 self.state_src.pop_front();
             }
+            if let Some(done) = self.early_targets.remove(&tick) {
+                self.control_step(s, done);
+            }
         }
         if !self.cfg.is_row_tick(tick) {
             return;
@@ -443,18 +450,29 @@ impl Monitor {
         if count == need {
             self.step_targets.remove(&state_tick);
             let s0 = self.state_src.iter().rev().find(|(t, _)| *t == state_tick).map(|(_, s)| *s);
-            if let Some(s0) = s0 {
-                self.action_lat.push(done - s0);
-                self.policy_src.push(done);
-                // The first LowCmd written after the targets carries them.
-                match self.lowcmd_src.iter().find(|c| **c >= done) {
-                    Some(c) => self.cmd_lat.push(c - s0),
-                    None => self.awaiting_cmd.push_back((s0, done)),
+            match s0 {
+                Some(s0) => self.control_step(s0, done),
+                None => {
+                    self.early_targets.insert(state_tick, done);
+                    while self.early_targets.len() > LATENCY_WINDOW {
+                        self.early_targets.pop_first();
+                    }
                 }
             }
         }
         while self.step_targets.len() > LATENCY_WINDOW {
             self.step_targets.pop_first();
+        }
+    }
+
+    /// A control step: the state written at `s0`, its complete targets at `done`.
+    fn control_step(&mut self, s0: f64, done: f64) {
+        self.action_lat.push(done - s0);
+        self.policy_src.push(done);
+        // The first LowCmd written after the targets carries them.
+        match self.lowcmd_src.iter().find(|c| **c >= done) {
+            Some(c) => self.cmd_lat.push(c - s0),
+            None => self.awaiting_cmd.push_back((s0, done)),
         }
     }
 
@@ -806,6 +824,15 @@ mod tests {
         assert!((t.state_to_lowcmd_ms.p50 - 3.5).abs() < 1e-6, "{t:?}");
         assert!((t.state_to_lowcmd_ms.max - 6.0).abs() < 1e-6, "{t:?}");
         assert!((t.policy_period_mean_ms - 22.0).abs() < 1e-6);
+        // Targets read before the LowState they were computed from (its datagram to the
+        // monitor went out late) still make a control step once the state comes.
+        m.targets(0, 8, Some(10.043));
+        m.targets(1, 8, Some(10.044));
+        assert_eq!(m.observed().control_steps, 2);
+        m.lowstate(8, &[0.0; 2], Some(10.040));
+        let o = m.observed();
+        assert_eq!(o.control_steps, 3);
+        assert!((o.timing.state_to_action_ms.max - 5.0).abs() < 1e-6, "{:?}", o.timing);
     }
 
     #[test]
