@@ -172,6 +172,20 @@ def _wait_rows(run_dir, rows, proc, timeout=120):
     pytest.fail(f"fewer than {rows} rows in {timeout} s")
 
 
+def _wait_pids(log, proc, count=5, timeout=60):
+    """The node pids rpl-launch reported as ready, once all `count` are: a sim in lockstep can
+    write rows before its first heartbeat makes the launcher report it ready."""
+    end = time.monotonic() + timeout
+    while True:
+        log.seek(0)
+        pids = _pids(log.readlines())
+        if len(pids) >= count:
+            return pids
+        assert proc.poll() is None, "the launcher ended early"
+        assert time.monotonic() < end, f"only {sorted(pids)} ready after {timeout} s"
+        time.sleep(0.05)
+
+
 def _pids(stderr_lines):
     pids = {}
     for line in stderr_lines:
@@ -189,8 +203,7 @@ def kill_mid_run(run_dir, victim, rows, stderr_path):
                          stdout=subprocess.PIPE, stderr=log, text=True)
     try:
         _wait_rows(run_dir, rows, p)
-        log.seek(0)
-        pids = _pids(log.readlines())
+        pids = _wait_pids(log, p)
         os.kill(pids[victim], signal.SIGKILL)
         out, _ = p.communicate(timeout=60)
     finally:
@@ -240,8 +253,7 @@ def test_a_killed_launcher_leaves_no_orphans(tmp_root):
                          stdout=subprocess.DEVNULL, stderr=log)
     try:
         _wait_rows(run_dir, 50, p)
-        log.seek(0)
-        pids = _pids(log.readlines())
+        pids = _wait_pids(log, p)
         assert len(pids) == 5, pids
         p.kill()
         p.wait()
