@@ -1,6 +1,6 @@
 //! Where third-party assets live. Configs name asset files as `{assets}/robots/...`; `{assets}`
 //! is the one documented setting `RPL_ASSETS`, defaulting to `../shared/assets` next to the
-//! source tree this binary was built from.
+//! source tree this binary was built from. Also where the benchmarks' Python is.
 
 use std::path::{Path, PathBuf};
 
@@ -12,6 +12,15 @@ pub fn assets_dir() -> PathBuf {
     match std::env::var_os(ASSETS_ENV) {
         Some(p) if !p.is_empty() => PathBuf::from(p),
         _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/assets"),
+    }
+}
+
+/// The Python that benchmarks run their reference peers with: `$RPL_VENV/bin/python` (the venv
+/// the project's setup makes), else `python3` on PATH.
+pub fn venv_python() -> PathBuf {
+    match std::env::var_os("RPL_VENV") {
+        Some(v) => PathBuf::from(v).join("bin/python"),
+        None => PathBuf::from("python3"),
     }
 }
 

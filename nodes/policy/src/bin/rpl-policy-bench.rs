@@ -293,10 +293,7 @@ fn main() -> anyhow::Result<()> {
     } else {
         a.models.clone()
     };
-    let python = a.python.clone().unwrap_or_else(|| match std::env::var_os("RPL_VENV") {
-        Some(v) => PathBuf::from(v).join("bin/python"),
-        None => PathBuf::from("python3"),
-    });
+    let python = a.python.clone().unwrap_or_else(paths::venv_python);
     let dir = std::env::temp_dir().join(format!("rpl-policy-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     println!(

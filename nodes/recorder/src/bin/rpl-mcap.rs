@@ -279,7 +279,7 @@ fn play(items: &[PlayItem], a: &PlayArgs, common: &CommonArgs) -> anyhow::Result
             // Log time is the recording's sim time; it never goes back.
             clock_ns = clock_ns.max(first.log_time);
             let ns = clock_ns;
-            let t = Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 };
+            let t = Time::from_nanos(i64::try_from(ns).unwrap_or(i64::MAX));
             let _ = c.publish(Clock { clock: t });
         }
         for it in &items[range] {

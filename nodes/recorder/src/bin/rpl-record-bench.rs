@@ -68,7 +68,7 @@ const TOPICS: [(&str, &TypeDescription); 9] = [
 ];
 
 fn stamp(ns: u64) -> Time {
-    Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+    Time::from_nanos(i64::try_from(ns).unwrap_or(i64::MAX))
 }
 
 fn traffic(seconds: f64) -> anyhow::Result<Vec<Msg>> {
@@ -249,10 +249,7 @@ fn main() -> anyhow::Result<()> {
     }
     let msgs = traffic(a.seconds)?;
     let bytes: usize = msgs.iter().map(|m| m.data.len()).sum();
-    let python = a.python.clone().unwrap_or_else(|| match std::env::var_os("RPL_VENV") {
-        Some(v) => PathBuf::from(v).join("bin/python"),
-        None => PathBuf::from("python3"),
-    });
+    let python = a.python.clone().unwrap_or_else(rpl_runtime::paths::venv_python);
     let dir = std::env::temp_dir().join(format!("rpl-record-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     println!(

@@ -197,10 +197,7 @@ fn main() -> anyhow::Result<()> {
     let row = |name: &str, sps: f64| println!("| {name} | {sps:.0} | {:.1} |", sps * dt);
     let rust = in_process(&cfg, &model, a.steps, a.episode)?;
     row("rpl-sim in-process (Rust)", rust);
-    let py_bin = a.python.clone().unwrap_or_else(|| match std::env::var_os("RPL_VENV") {
-        Some(v) => PathBuf::from(v).join("bin/python"),
-        None => PathBuf::from("python3"),
-    });
+    let py_bin = a.python.clone().unwrap_or_else(rpl_runtime::paths::venv_python);
     let py = python(&py_bin, &model, dt, a.steps, a.episode);
     match &py {
         Ok(py) => row("Python mujoco bindings, same model and law", *py),
