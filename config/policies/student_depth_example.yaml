@@ -20,6 +20,7 @@ node:
 policy:
   name: student_depth_example
   model: "../../nodes/policy/fixtures/student_depth.onnx"
+  engine: native           # rpl-rs's own executor (see docs/ARCHITECTURE.md: Engine); or tract
   timing:
     control_dt: 0.02
     decimation: 4          # LowState ticks per policy step (physics dt 0.005)

@@ -1,25 +1,51 @@
-//! Inference with tract-onnx: the model is loaded, checked against the policy's inputs (names,
-//! shapes), typed with fixed shapes and optimized once; each step writes the inputs into
-//! tensors it keeps and runs one kept plan state.
+//! Inference: the model is loaded, checked against the policy's inputs (names, shapes) and
+//! planned once with fixed shapes, on one of two engines ([`EngineKind`]):
+//!
+//! - `tract` (default): tract-onnx, typed and optimized once; each step writes the inputs into
+//!   tensors it keeps and runs one kept plan state. Runs any model tract reads.
+//! - `native`: [`crate::native`], this crate's own fixed-shape executor for MLP and transformer
+//!   policies (no allocation per step, weights packed at load, bit-identical across CPUs).
 
 use std::path::Path;
 
+use serde::Deserialize;
 use tract_onnx::{prelude::*, tract_hir::infer::Factoid};
 
-use crate::PolicyError;
+use crate::{PolicyError, native::NativeEngine};
 
-/// A loaded, optimized ONNX model.
+/// Which engine runs a model.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EngineKind {
+    /// tract-onnx: every operator tract supports (recurrent models included).
+    #[default]
+    Tract,
+    /// The native executor: the operators of MLP and transformer policies, refused at load
+    /// otherwise.
+    Native,
+}
+
+/// A loaded, planned ONNX model.
 pub struct Engine {
     path: String,
+    backend: Backend,
+    /// For each bound input (caller order), its model input index.
+    input_map: Vec<usize>,
+    /// For each bound output (caller order), its model output index.
+    output_map: Vec<usize>,
+}
+
+enum Backend {
+    Tract(TractPlan),
+    Native(NativeEngine),
+}
+
+struct TractPlan {
     inputs: Vec<(String, Vec<usize>)>,
     outputs: Vec<String>,
     state: Option<TypedSimpleState>,
     /// Input tensors in model order, written in place each step.
     tensors: Vec<Arc<Tensor>>,
-    /// For each bound input (caller order), its model input index.
-    input_map: Vec<usize>,
-    /// For each bound output (caller order), its model output index.
-    output_map: Vec<usize>,
 }
 
 /// One node of an optimized plan and its mean time per run ([`Engine::profile`]).
@@ -42,9 +68,41 @@ fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
 }
 
 impl Engine {
-    /// Loads `path` and optimizes it with every input fixed to its declared f32 shape. An input
-    /// without a concrete declared shape takes the one in `shapes` (by name).
+    /// Loads `path` on tract with every input fixed to its declared f32 shape. An input without
+    /// a concrete declared shape takes the one in `shapes` (by name).
     pub fn load(path: &Path, shapes: &[(&str, &[usize])]) -> Result<Engine, PolicyError> {
+        Engine::load_on(EngineKind::Tract, path, shapes)
+    }
+
+    /// Loads `path` on the engine `kind` (shapes as in [`Engine::load`]).
+    pub fn load_on(
+        kind: EngineKind,
+        path: &Path,
+        shapes: &[(&str, &[usize])],
+    ) -> Result<Engine, PolicyError> {
+        let backend = match kind {
+            EngineKind::Tract => Backend::Tract(TractPlan::load(path, shapes)?),
+            EngineKind::Native => Backend::Native(NativeEngine::load(path, shapes)?),
+        };
+        Ok(Engine {
+            path: path.display().to_string(),
+            backend,
+            input_map: Vec::new(),
+            output_map: Vec::new(),
+        })
+    }
+
+    /// The engine running the model.
+    pub fn kind(&self) -> EngineKind {
+        match self.backend {
+            Backend::Tract(_) => EngineKind::Tract,
+            Backend::Native(_) => EngineKind::Native,
+        }
+    }
+}
+
+impl TractPlan {
+    fn load(path: &Path, shapes: &[(&str, &[usize])]) -> Result<TractPlan, PolicyError> {
         let p = path.display().to_string();
         let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| model_err(&p, e))?;
         let mut inputs = Vec::new();
@@ -101,25 +159,25 @@ impl Engine {
             .collect::<TractResult<Vec<_>>>()
             .map_err(|e| model_err(&p, e))?;
         let state = Some(plan.spawn().map_err(|e| model_err(&p, e))?);
-        Ok(Engine {
-            path: p,
-            inputs,
-            outputs,
-            state,
-            tensors,
-            input_map: Vec::new(),
-            output_map: Vec::new(),
-        })
+        Ok(TractPlan { inputs, outputs, state, tensors })
     }
+}
 
+impl Engine {
     /// The model's inputs: name and shape.
     pub fn inputs(&self) -> &[(String, Vec<usize>)] {
-        &self.inputs
+        match &self.backend {
+            Backend::Tract(t) => &t.inputs,
+            Backend::Native(n) => n.inputs(),
+        }
     }
 
     /// The model's output names.
     pub fn outputs(&self) -> &[String] {
-        &self.outputs
+        match &self.backend {
+            Backend::Tract(t) => &t.outputs,
+            Backend::Native(n) => n.outputs(),
+        }
     }
 
     /// Fixes the order in which [`Engine::run`] takes inputs and returns outputs. Every model
@@ -130,83 +188,154 @@ impl Engine {
         inputs: &[&str],
         outputs: &[String],
     ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let model_inputs = self.inputs();
         let mut input_map = Vec::new();
         for name in inputs {
-            let ix = self.inputs.iter().position(|(n, _)| n == name).ok_or_else(|| {
+            let ix = model_inputs.iter().position(|(n, _)| n == name).ok_or_else(|| {
                 PolicyError::Model(format!(
                     "{}: the model has no input `{name}` (it has {:?})",
                     self.path,
-                    self.inputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
+                    model_inputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
                 ))
             })?;
             input_map.push(ix);
         }
-        if let Some((missing, _)) = self
-            .inputs
-            .iter()
-            .enumerate()
-            .find(|(i, _)| !input_map.contains(i))
-            .map(|(i, x)| (x, i))
+        if let Some((name, _)) =
+            model_inputs.iter().enumerate().find(|(i, _)| !input_map.contains(i)).map(|(_, x)| x)
         {
             return Err(PolicyError::Model(format!(
-                "{}: model input `{}` is not fed by the policy",
-                self.path, missing.0
+                "{}: model input `{name}` is not fed by the policy",
+                self.path
             )));
         }
         let mut output_map = Vec::new();
         for name in outputs {
-            output_map.push(self.outputs.iter().position(|n| n == name).ok_or_else(|| {
+            output_map.push(self.outputs().iter().position(|n| n == name).ok_or_else(|| {
                 PolicyError::Model(format!(
                     "{}: the model has no output `{name}` (it has {:?})",
-                    self.path, self.outputs
+                    self.path,
+                    self.outputs()
                 ))
             })?);
         }
+        let zeros: Vec<Vec<f32>> =
+            input_map.iter().map(|&i| vec![0.0; model_inputs[i].1.iter().product()]).collect();
         self.input_map = input_map;
         self.output_map = output_map;
-        let zeros: Vec<Vec<f32>> =
-            self.input_map.iter().map(|&i| vec![0.0; self.inputs[i].1.iter().product()]).collect();
         let slices: Vec<&[f32]> = zeros.iter().map(Vec::as_slice).collect();
         let mut out: Vec<Vec<f32>> = vec![Vec::new(); outputs.len()];
-        self.run_sizing(&slices, &mut out)?;
+        self.run_into(&slices, &mut out, true)?;
         for o in &mut out {
             o.fill(0.0);
         }
         Ok(out)
     }
 
-    fn run_sizing(
+    /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order).
+    pub fn run(&mut self, inputs: &[&[f32]], outputs: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        self.run_into(inputs, outputs, false)
+    }
+
+    /// One run; `sizing` lets the outputs take the model's sizes (else a size change is an
+    /// error, and nothing allocates).
+    fn run_into(
         &mut self,
         inputs: &[&[f32]],
         outputs: &mut [Vec<f32>],
+        sizing: bool,
     ) -> Result<(), PolicyError> {
-        let result = self.execute(inputs)?;
-        for (k, &o) in self.output_map.iter().enumerate() {
-            let s = result[o]
-                .try_as_plain_ram()
-                .and_then(|r| r.as_slice::<f32>())
-                .map_err(|e| model_err(&self.path, e))?;
-            outputs[k].clear();
-            outputs[k].extend_from_slice(s);
+        fn copy(
+            path: &str,
+            name: &str,
+            src: &[f32],
+            dst: &mut Vec<f32>,
+            sizing: bool,
+        ) -> Result<(), PolicyError> {
+            if sizing {
+                dst.clear();
+                dst.extend_from_slice(src);
+            } else if src.len() != dst.len() {
+                return Err(PolicyError::Model(format!("{path}: output {name} changed size")));
+            } else {
+                dst.copy_from_slice(src);
+            }
+            Ok(())
+        }
+        match &mut self.backend {
+            Backend::Tract(t) => {
+                let result = t.execute(&self.path, &self.input_map, inputs)?;
+                for (k, &o) in self.output_map.iter().enumerate() {
+                    let s = result[o]
+                        .try_as_plain_ram()
+                        .and_then(|r| r.as_slice::<f32>())
+                        .map_err(|e| model_err(&self.path, e))?;
+                    copy(&self.path, &t.outputs[o], s, &mut outputs[k], sizing)?;
+                }
+            }
+            Backend::Native(n) => {
+                for (k, &ix) in self.input_map.iter().enumerate() {
+                    n.set_input(ix, inputs[k])?;
+                }
+                n.run();
+                for (k, &o) in self.output_map.iter().enumerate() {
+                    copy(&self.path, &n.outputs()[o], n.output(o), &mut outputs[k], sizing)?;
+                }
+            }
         }
         Ok(())
     }
 
-    fn execute(&mut self, inputs: &[&[f32]]) -> Result<TVec<TValue>, PolicyError> {
-        let values = self.feed(inputs)?;
+    /// Where the time goes (for benchmarks, not the control path): runs the plan `runs` times on
+    /// `inputs` (bind order) timing every node, and returns each node's mean time, slowest first.
+    /// With `detail` the operator is its full description (e.g. the matmul kernel tract chose;
+    /// for the native engine, the ONNX operator a step comes from).
+    pub fn profile(
+        &mut self,
+        inputs: &[&[f32]],
+        runs: usize,
+        detail: bool,
+    ) -> Result<Vec<NodeTime>, PolicyError> {
+        match &mut self.backend {
+            Backend::Tract(t) => t.profile(&self.path, &self.input_map, inputs, runs, detail),
+            Backend::Native(n) => {
+                for (k, &ix) in self.input_map.iter().enumerate() {
+                    n.set_input(ix, inputs[k])?;
+                }
+                let mut rows = n.profile(runs);
+                if !detail {
+                    rows.iter_mut().for_each(|r| r.detail.clear());
+                }
+                Ok(rows)
+            }
+        }
+    }
+}
+
+impl TractPlan {
+    fn execute(
+        &mut self,
+        path: &str,
+        input_map: &[usize],
+        inputs: &[&[f32]],
+    ) -> Result<TVec<TValue>, PolicyError> {
+        let values = self.feed(path, input_map, inputs)?;
         let state =
             self.state.as_mut().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
-        state.run(values).map_err(|e| model_err(&self.path, e))
+        state.run(values).map_err(|e| model_err(path, e))
     }
 
     /// Writes `inputs` (bind order) into the kept tensors; returns the plan's input values.
-    fn feed(&mut self, inputs: &[&[f32]]) -> Result<TVec<TValue>, PolicyError> {
-        for (k, &ix) in self.input_map.iter().enumerate() {
-            let t = Arc::get_mut(&mut self.tensors[ix]).ok_or_else(|| {
-                PolicyError::Model(format!("{}: input tensor still in use", self.path))
-            })?;
-            let mut ram = t.try_as_plain_ram_mut().map_err(|e| model_err(&self.path, e))?;
-            let dst = ram.as_slice_mut::<f32>().map_err(|e| model_err(&self.path, e))?;
+    fn feed(
+        &mut self,
+        path: &str,
+        input_map: &[usize],
+        inputs: &[&[f32]],
+    ) -> Result<TVec<TValue>, PolicyError> {
+        for (k, &ix) in input_map.iter().enumerate() {
+            let t = Arc::get_mut(&mut self.tensors[ix])
+                .ok_or_else(|| PolicyError::Model(format!("{path}: input tensor still in use")))?;
+            let mut ram = t.try_as_plain_ram_mut().map_err(|e| model_err(path, e))?;
+            let dst = ram.as_slice_mut::<f32>().map_err(|e| model_err(path, e))?;
             if dst.len() != inputs[k].len() {
                 return Err(PolicyError::BadInput(format!(
                     "input `{}` needs {} values, got {}",
@@ -220,18 +349,17 @@ impl Engine {
         Ok(self.tensors.iter().map(|t| t.clone().into_tvalue()).collect())
     }
 
-    /// Where the time goes (for benchmarks, not the control path): runs the plan `runs` times on
-    /// `inputs` (bind order) timing every node, and returns each node's mean time, slowest first.
-    /// With `detail` the operator is its full description (e.g. the matmul kernel tract chose).
-    pub fn profile(
+    fn profile(
         &mut self,
+        path: &str,
+        input_map: &[usize],
         inputs: &[&[f32]],
         runs: usize,
         detail: bool,
     ) -> Result<Vec<NodeTime>, PolicyError> {
         let mut total = Vec::<f64>::new();
         for _ in 0..runs {
-            let values = self.feed(inputs)?;
+            let values = self.feed(path, input_map, inputs)?;
             let state = self
                 .state
                 .as_mut()
@@ -246,7 +374,7 @@ impl Engine {
                     total[node.id] += t0.elapsed().as_secs_f64();
                     r
                 })
-                .map_err(|e| model_err(&self.path, e))?;
+                .map_err(|e| model_err(path, e))?;
         }
         let state =
             self.state.as_ref().ok_or_else(|| PolicyError::Model("engine state lost".into()))?;
@@ -272,24 +400,5 @@ impl Engine {
             .collect();
         rows.sort_by(|a, b| b.micros.total_cmp(&a.micros));
         Ok(rows)
-    }
-
-    /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order).
-    pub fn run(&mut self, inputs: &[&[f32]], outputs: &mut [Vec<f32>]) -> Result<(), PolicyError> {
-        let result = self.execute(inputs)?;
-        for (k, &o) in self.output_map.iter().enumerate() {
-            let s = result[o]
-                .try_as_plain_ram()
-                .and_then(|r| r.as_slice::<f32>())
-                .map_err(|e| model_err(&self.path, e))?;
-            if s.len() != outputs[k].len() {
-                return Err(PolicyError::Model(format!(
-                    "{}: output {} changed size",
-                    self.path, self.outputs[o]
-                )));
-            }
-            outputs[k].copy_from_slice(s);
-        }
-        Ok(())
     }
 }

@@ -6,8 +6,9 @@
 //!   timing and PD gains. A new policy is a new YAML file.
 //! - [`obs::ObservationBuilder`] and [`action::ActionMapper`]: the pure parts, buffers sized
 //!   once.
-//! - [`engine::Engine`]: tract-onnx, optimized once at load with fixed shapes; a model whose
-//!   inputs do not match its spec is refused with a message naming the input.
+//! - [`engine::Engine`]: planned once at load with fixed shapes, on tract-onnx (any model) or
+//!   the [`native`] executor (MLP and transformer policies, faster, bit-identical across CPUs);
+//!   a model whose inputs do not match its spec is refused with a message naming the input.
 //! - [`Policy`]: one control step = check inputs, build observations, infer, check outputs,
 //!   map to targets. Non-finite values never leave it.
 //! - The `rpl-policy` node runs a policy on `/rpl/state` (and the commands), publishing
@@ -17,6 +18,7 @@
 
 pub mod action;
 pub mod engine;
+pub mod native;
 pub mod node;
 pub mod obs;
 mod policy;
@@ -89,6 +91,6 @@ pub fn load(path: &Path, overrides: &[String]) -> Result<(PolicyFile, Policy), P
 pub fn build(spec: &spec::PolicySpec, base: Option<&Path>) -> Result<Policy, PolicyError> {
     let model: PathBuf = paths::expand(&spec.model, base);
     let shapes: Vec<(&str, &[usize])> = spec.inputs.iter().map(|i| (i.name(), i.shape())).collect();
-    let engine = engine::Engine::load(&model, &shapes)?;
+    let engine = engine::Engine::load_on(spec.engine, &model, &shapes)?;
     Policy::new(spec.clone(), engine)
 }

@@ -296,6 +296,10 @@ pub struct PolicySpec {
     pub name: String,
     /// ONNX file (may use `{assets}`).
     pub model: String,
+    /// The inference engine: `tract` (default, any model) or `native` (this crate's executor
+    /// for MLP and transformer policies; a model with other operators is refused at load).
+    #[serde(default)]
+    pub engine: crate::engine::EngineKind,
     /// Timing.
     pub timing: Timing,
     /// Motors the observation's joint terms cover, in order.

@@ -22,7 +22,13 @@ fn repo() -> PathBuf {
 }
 
 fn policy(name: &str) -> Policy {
-    let (_, p) = rpl_policy::load(&repo().join("config/policies").join(name), &[]).expect("policy");
+    policy_on(name, "tract")
+}
+
+/// The policy of config `name` on `engine` (tract or native).
+fn policy_on(name: &str, engine: &str) -> Policy {
+    let path = repo().join("config/policies").join(name);
+    let (_, p) = rpl_policy::load(&path, &[format!("policy.engine={engine}")]).expect("policy");
     p
 }
 
@@ -90,6 +96,15 @@ const FALCON: [(&str, &str); 7] = [
 
 #[test]
 fn falcon_observations_and_actions_match_the_reference_at_every_step() {
+    falcon_golden("tract");
+}
+
+#[test]
+fn falcon_on_the_native_engine_matches_the_reference_at_every_step() {
+    falcon_golden("native");
+}
+
+fn falcon_golden(engine: &str) {
     let dir = paths::assets_dir().join("reference/falcon");
     for (case, cfg) in FALCON {
         let file = dir.join(format!("{case}_io.npz"));
@@ -97,7 +112,7 @@ fn falcon_observations_and_actions_match_the_reference_at_every_step() {
         let (ashape, act) = npz(&file, "action");
         let (_, q_target) = npz(&file, "q_target");
         let (steps, n_obs, n_act) = (oshape[0] as usize, oshape[1] as usize, ashape[1] as usize);
-        let mut p = policy(cfg);
+        let mut p = policy_on(cfg, engine);
         let mut w = world("falcon_g1_29dof.yaml");
         let kp = p.spec().kp.clone();
         let kd = p.spec().kd.clone();
@@ -136,7 +151,7 @@ fn falcon_observations_and_actions_match_the_reference_at_every_step() {
             }
         }
         println!(
-            "{case}: {steps} steps, max |obs| {worst_obs:.1e}, max |action| {worst_act:.1e}, max |target| {worst_target:.1e}"
+            "{engine} {case}: {steps} steps, max |obs| {worst_obs:.1e}, max |action| {worst_act:.1e}, max |target| {worst_target:.1e}"
         );
         assert!(worst_obs < 1e-5, "{case}: observation off by {worst_obs}");
         assert!(worst_act < 1e-4, "{case}: action off by {worst_act}");

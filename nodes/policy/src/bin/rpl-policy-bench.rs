@@ -20,7 +20,10 @@ use std::{
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::rpl_msgs::{DepthObservation, LocomotionCommand, RobotState};
-use rpl_policy::{engine::Engine, obs::StepInput};
+use rpl_policy::{
+    engine::{Engine, EngineKind},
+    obs::StepInput,
+};
 use rpl_runtime::paths;
 
 #[derive(Parser)]
@@ -77,17 +80,29 @@ fn standing_state() -> RobotState {
 
 fn policy_steps(iters: usize) -> anyhow::Result<()> {
     println!(
-        "Policy step (observation + inference + action mapping), tract, one thread, {iters} steps:\n"
+        "Policy step (observation + inference + action mapping), one thread, {iters} steps:\n"
     );
-    println!("| policy config | p50 us | p99 us |");
-    println!("|---|---:|---:|");
-    for name in [
+    println!("| policy config | engine | p50 us | p99 us |");
+    println!("|---|---|---:|---:|");
+    for (name, engine) in [
         "falcon_g1_29dof.yaml",
         "falcon_dec_loco_g1_29dof.yaml",
         "unitree_g1_12dof_lstm.yaml",
         "student_depth_example.yaml",
-    ] {
-        let (_, mut p) = rpl_policy::load(&repo().join("config/policies").join(name), &[])?;
+    ]
+    .into_iter()
+    .flat_map(|n| [(n, "tract"), (n, "native")])
+    {
+        let path = repo().join("config/policies").join(name);
+        let mut p = match rpl_policy::load(&path, &[format!("policy.engine={engine}")]) {
+            Ok((_, p)) => p,
+            Err(e) if engine == "native" => {
+                println!("| {name} | native | refused | - |");
+                eprintln!("native engine refused {name}: {e}");
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
         let s = standing_state();
         let cmd = LocomotionCommand {
             mode: 1,
@@ -111,7 +126,7 @@ fn policy_steps(iters: usize) -> anyhow::Result<()> {
             }
         }
         let (p50, p99) = percentiles(times);
-        println!("| {name} | {p50:.1} | {p99:.1} |");
+        println!("| {name} | {engine} | {p50:.1} | {p99:.1} |");
     }
     println!();
     Ok(())
@@ -159,9 +174,9 @@ fn read_f32(path: &Path) -> anyhow::Result<Vec<f32>> {
     Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
-fn print_profile(model: &Path, rows: &[rpl_policy::engine::NodeTime], n: usize) {
+fn print_profile(model: &str, rows: &[rpl_policy::engine::NodeTime], n: usize) {
     let total: f64 = rows.iter().map(|r| r.micros).sum();
-    eprintln!("\n{}: {} nodes, {total:.1} us in nodes", model.display(), rows.len());
+    eprintln!("\n{model}: {} nodes, {total:.1} us in nodes", rows.len());
     for r in rows.iter().take(n) {
         eprintln!("  {:8.2} us  {:<20} {:<36} {}", r.micros, r.op, r.node, r.output);
         if !r.detail.is_empty() {
@@ -188,13 +203,23 @@ fn print_profile(model: &Path, rows: &[rpl_policy::engine::NodeTime], n: usize) 
 struct Row {
     model: String,
     tract: (f64, f64),
+    /// The native engine's times, or why it refused the model.
+    native: Result<(f64, f64), String>,
     ort: Option<(f64, f64)>,
     max_diff: Option<f64>,
 }
 
-fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<Row> {
-    let mut engine = Engine::load(model, &[])?;
-    let inputs = make_inputs(&engine, a.inputs.as_deref(), a.seed)?;
+/// p50 and p99 of one call (us), and the outputs.
+type Timed = ((f64, f64), Vec<Vec<f32>>);
+
+/// Times one engine on `inputs`.
+fn time_engine(
+    kind: EngineKind,
+    model: &Path,
+    inputs: &[Vec<f32>],
+    a: &Args,
+) -> anyhow::Result<Timed> {
+    let mut engine = Engine::load_on(kind, model, &[])?;
     let in_names: Vec<String> = engine.inputs().iter().map(|(n, _)| n.clone()).collect();
     let refs: Vec<&str> = in_names.iter().map(String::as_str).collect();
     let out_names = engine.outputs().to_vec();
@@ -211,10 +236,22 @@ fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<
         engine.run(&slices, &mut scratch)?;
         times.push(t0.elapsed().as_secs_f64() * 1e6);
     }
-    let tract = percentiles(times);
     if let Some(n) = a.profile {
-        print_profile(model, &engine.profile(&slices, a.iters.min(500), a.profile_detail)?, n);
+        let rows = engine.profile(&slices, a.iters.min(500), a.profile_detail)?;
+        print_profile(&format!("{} ({kind:?})", model.display()), &rows, n);
     }
+    Ok((percentiles(times), outputs))
+}
+
+fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<Row> {
+    let engine = Engine::load(model, &[])?;
+    let inputs = make_inputs(&engine, a.inputs.as_deref(), a.seed)?;
+    let out_names = engine.outputs().to_vec();
+    let (tract, outputs) = time_engine(EngineKind::Tract, model, &inputs, a)?;
+    let (native, native_outputs) = match time_engine(EngineKind::Native, model, &inputs, a) {
+        Ok((t, o)) => (Ok(t), Some(o)),
+        Err(e) => (Err(format!("{e:#}")), None),
+    };
     // The same inputs for onnxruntime.
     let mut manifest = String::from("{\"inputs\": [");
     for (k, ((name, shape), v)) in engine.inputs().iter().zip(&inputs).enumerate() {
@@ -246,12 +283,16 @@ fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<
             };
             let ort = num("p50_us").zip(num("p99_us"));
             let mut worst = 0.0f64;
-            for (name, ours) in out_names.iter().zip(&outputs) {
+            let ours_all = outputs
+                .iter()
+                .zip(&out_names)
+                .chain(native_outputs.iter().flat_map(|o| o.iter().zip(&out_names)));
+            for (ours, name) in ours_all {
                 let theirs = read_f32(&dir.join(format!("ort_{name}.bin")))
                     .with_context(|| format!("onnxruntime output `{name}`"))?;
                 if theirs.len() != ours.len() {
                     bail!(
-                        "output `{name}`: tract has {} values, onnxruntime {}",
+                        "output `{name}`: we have {} values, onnxruntime {}",
                         ours.len(),
                         theirs.len()
                     );
@@ -274,7 +315,7 @@ fn compare(model: &Path, a: &Args, python: &Path, dir: &Path) -> anyhow::Result<
             (None, None)
         }
     };
-    Ok(Row { model: model.display().to_string(), tract, ort, max_diff })
+    Ok(Row { model: model.display().to_string(), tract, native, ort, max_diff })
 }
 
 fn main() -> anyhow::Result<()> {
@@ -302,9 +343,10 @@ fn main() -> anyhow::Result<()> {
         if a.inputs.is_some() { "inputs from the .npz" } else { "seeded random inputs" }
     );
     println!(
-        "| model | tract p50 us | tract p99 us | onnxruntime p50 us | onnxruntime p99 us | tract / ort | max abs diff |"
+        "| model | tract p50 us | tract p99 us | native p50 us | native p99 us | onnxruntime p50 us | onnxruntime p99 us | tract / ort | native / ort | max abs diff |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let mut refused = Vec::new();
     let mut failed = Vec::new();
     for m in &models {
         let r = compare(m, &a, &python, &dir).with_context(|| format!("model {}", m.display()))?;
@@ -315,15 +357,25 @@ fn main() -> anyhow::Result<()> {
             .map(|c| c.as_os_str().to_string_lossy())
             .collect::<Vec<_>>()
             .join("/");
-        let (o50, o99, ratio) = match r.ort {
-            Some((p50, p99)) => {
-                (format!("{p50:.1}"), format!("{p99:.1}"), format!("{:.2}", r.tract.0 / p50))
+        let (n50, n99) = match &r.native {
+            Ok((p50, p99)) => (format!("{p50:.1}"), format!("{p99:.1}")),
+            Err(e) => {
+                refused.push(format!("{short}: {e}"));
+                ("refused".into(), "-".into())
             }
-            None => ("-".into(), "-".into(), "-".into()),
+        };
+        let (o50, o99, ratio, nratio) = match r.ort {
+            Some((p50, p99)) => (
+                format!("{p50:.1}"),
+                format!("{p99:.1}"),
+                format!("{:.2}", r.tract.0 / p50),
+                r.native.as_ref().map_or("-".into(), |n| format!("{:.2}", n.0 / p50)),
+            ),
+            None => ("-".into(), "-".into(), "-".into(), "-".into()),
         };
         let diff = r.max_diff.map_or("-".into(), |d| format!("{d:.1e}"));
         println!(
-            "| {short} | {:.1} | {:.1} | {o50} | {o99} | {ratio} | {diff} |",
+            "| {short} | {:.1} | {:.1} | {n50} | {n99} | {o50} | {o99} | {ratio} | {nratio} | {diff} |",
             r.tract.0, r.tract.1
         );
         if r.max_diff.is_some_and(|d| d > a.tolerance) {
@@ -332,8 +384,11 @@ fn main() -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
     println!("\n(onnxruntime is timed from Python; an empty call costs it about 5 us.)");
+    for r in refused {
+        println!("native engine refused {r}");
+    }
     if !failed.is_empty() {
-        bail!("tract and onnxruntime disagree beyond {} on {failed:?}", a.tolerance);
+        bail!("an engine and onnxruntime disagree beyond {} on {failed:?}", a.tolerance);
     }
     Ok(())
 }
