@@ -13,8 +13,12 @@
 //! - The `rpl-sim` binary runs it on DDS, in lockstep (deterministic, as fast as the round trips
 //!   allow) or in real time; `rpl-sim-bench` measures it.
 //!
-//! What it does not do: no rendering (the depth ray caster is its own crate), no policy.
+//! - [`bodies`]: the robot's visual meshes per body and their poses, for the depth renderer
+//!   (`rpl-raycast`).
+//!
+//! What it does not do: no rendering itself (the depth ray caster is its own crate), no policy.
 
+pub mod bodies;
 pub mod config;
 pub mod gate;
 pub mod imu;

@@ -427,6 +427,16 @@ impl World {
     pub fn model(&self) -> &MjModel {
         self.data.model()
     }
+
+    /// Body frame positions in the world (after the last step).
+    pub(crate) fn data_xpos(&self) -> &[[f64; 3]] {
+        self.data.xpos()
+    }
+
+    /// Body frame orientations in the world (w, x, y, z).
+    pub(crate) fn data_xquat(&self) -> &[[f64; 4]] {
+        self.data.xquat()
+    }
 }
 
 /// Pelvis pose and velocity.

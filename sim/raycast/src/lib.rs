@@ -1,21 +1,29 @@
 //! `rpl-raycast`: the depth renderer of the sim (RPL paper, "Efficient Multi-Depth System
-//! Simulation"), a pure library. A [`CameraModel`] is a pinhole depth camera (intrinsics from
-//! its field of view, pixel centres at +0.5, OpenCV axes: x right, y down, z forward); a
-//! [`Scene`] holds the one static terrain triangle mesh (the same mesh MuJoCo collides with,
-//! from `rpl-terrain`) with its BVH built once; [`Scene::render`] fills a z-depth image (the
-//! camera-frame z of the first hit, as the ZED reports it) clipped at the far plane.
+//! Simulation", Alg. 1), a pure library. A [`CameraModel`] is a pinhole depth camera (intrinsics
+//! from its field of view, pixel centres at +0.5, OpenCV axes: x right, y down, z forward); a
+//! [`Scene`] holds the one static terrain triangle mesh (the mesh MuJoCo collides with, from
+//! `rpl-terrain`) and the robot's body meshes, each canonical in its own frame, with every BVH
+//! built once. [`Scene::render_views`] renders any number of views (envs x cameras, each with
+//! its intrinsics, camera pose and body poses) in parallel: per pixel the ray is moved into each
+//! body's frame and cast with the closest hit so far as its bound, then the terrain; z-depth
+//! (the camera-frame z of the hit, as the ZED reports it) clipped at the far plane. Per-view
+//! culling (bodies behind the camera or past the far plane dropped, the rest tested only inside
+//! the pixel rectangle their bounding box projects to, nearest first) changes no pixel.
+//! [`scene_file`] is the `.npz` exchange format other ray casters are benchmarked on.
 //!
-//! What it does not do yet (issue 7): the robot's own body meshes (cast first in their local
-//! frames, as early-termination bound), several envs and cameras in parallel, the realism
-//! models (noise, dropout, latency, randomized extrinsics, ZED invalid-pixel conventions) and
-//! the height-map sampler.
+//! What it does not do yet (issue 7): the realism models (noise, dropout, latency, randomized
+//! extrinsics, ZED invalid-pixel conventions) and the height-map sampler; it knows nothing of
+//! MuJoCo (`rpl-sim` supplies the meshes and poses).
+
+pub mod scene_file;
 
 use nalgebra::{Isometry3, Rotation3, Vector3};
 use parry3d::{
-    math::{Pose, Vector},
+    math::{Matrix, Vector},
     query::{Ray, RayCast},
     shape::TriMesh,
 };
+use rayon::prelude::*;
 
 /// What can go wrong.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -31,6 +39,14 @@ pub enum RaycastError {
     /// The mesh cannot be used.
     #[error("terrain mesh: {0}")]
     Mesh(String),
+    /// A view cannot be rendered.
+    #[error("view {index}: {reason}")]
+    View {
+        /// Which view.
+        index: usize,
+        /// Why.
+        reason: String,
+    },
     /// The output buffer does not fit the image.
     #[error("depth buffer holds {got} pixels, the camera has {want}")]
     Buffer {
@@ -115,58 +131,297 @@ pub fn optical_to_body() -> Rotation3<f64> {
     ))
 }
 
-/// The static world a camera sees.
+/// Most bodies a scene may hold (per-view culling state lives on the stack).
+pub const MAX_BODIES: usize = 64;
+
+/// A rigid body's triangle mesh in its own frame (metres), e.g. one robot link with all its
+/// visual geoms baked in.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BodyMesh {
+    /// The body's name (for reports).
+    pub name: String,
+    /// Vertices in the body frame.
+    pub vertices: Vec<[f32; 3]>,
+    /// Triangles (vertex indices).
+    pub faces: Vec<[u32; 3]>,
+}
+
+struct Body {
+    name: String,
+    mesh: TriMesh,
+    /// Local bounding box corners.
+    corners: [Vector; 8],
+}
+
+/// How [`Scene::render_views`] picks the bodies a ray is tested against. Both give the same
+/// image, bit for bit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Culling {
+    /// Per view, bodies behind the camera or past the far plane are dropped, the rest are
+    /// tested only inside the image rectangle their bounding box projects to, nearest first.
+    #[default]
+    Bounds,
+    /// Every ray is tested against every body (the paper's Alg. 1 as written).
+    None,
+}
+
+/// One image to render: a camera, its optical frame in the world, and where the scene's bodies
+/// are in that camera's env.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// Intrinsics (per env, so they can be randomized).
+    pub camera: &'a CameraModel,
+    /// The camera's optical frame (x right, y down, z forward) in the world.
+    pub camera_to_world: Isometry3<f64>,
+    /// The pose of every scene body (scene order; body to world), or empty for a view without
+    /// the bodies.
+    pub bodies: &'a [Isometry3<f64>],
+}
+
+/// The static terrain and the robot's bodies a camera sees.
 pub struct Scene {
     terrain: TriMesh,
+    bodies: Vec<Body>,
+}
+
+fn trimesh(what: &str, vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<TriMesh, RaycastError> {
+    if faces.is_empty() {
+        return Err(RaycastError::Mesh(format!("{what}: no triangles")));
+    }
+    let n = vertices.len() as u32;
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&i| i >= n)) {
+        return Err(RaycastError::Mesh(format!("{what}: face {f:?} names a vertex past {n}")));
+    }
+    if vertices.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(RaycastError::Mesh(format!("{what}: non-finite vertex")));
+    }
+    let vertices = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+    TriMesh::new(vertices, faces.to_vec()).map_err(|e| RaycastError::Mesh(format!("{what}: {e:?}")))
+}
+
+/// Per view and body: what a ray needs to be tested in the body frame.
+#[derive(Clone, Copy)]
+struct Candidate {
+    body: usize,
+    /// Pixel rectangle `[u0, u1) x [v0, v1)` the body can appear in.
+    rect: [usize; 4],
+    /// World to body rotation.
+    rot: Matrix,
+    /// The camera origin in the body frame.
+    origin: Vector,
+    /// Nearest camera z of the body's bounding box.
+    near: f32,
+}
+
+const NO_CANDIDATE: Candidate =
+    Candidate { body: 0, rect: [0; 4], rot: Matrix::IDENTITY, origin: Vector::ZERO, near: 0.0 };
+
+fn to_f32(m: &Isometry3<f64>) -> (Matrix, Vector) {
+    let r = m.rotation.to_rotation_matrix();
+    let c = |j: usize| Vector::new(r[(0, j)] as f32, r[(1, j)] as f32, r[(2, j)] as f32);
+    let t = m.translation.vector;
+    (Matrix::from_cols(c(0), c(1), c(2)), Vector::new(t.x as f32, t.y as f32, t.z as f32))
+}
+
+fn finite(m: &Isometry3<f64>) -> bool {
+    m.translation.vector.iter().chain(m.rotation.coords.iter()).all(|v| v.is_finite())
 }
 
 impl Scene {
-    /// The terrain `mesh` (world frame, metres); its BVH is built here, once.
+    /// The terrain `mesh` (world frame, metres) alone; its BVH is built here, once.
     pub fn from_terrain(mesh: &rpl_terrain::TriMesh) -> Result<Scene, RaycastError> {
-        if mesh.faces.is_empty() {
-            return Err(RaycastError::Mesh("no triangles".into()));
+        Scene::new(mesh, &[])
+    }
+
+    /// The terrain `mesh` (world frame) and the robot's `bodies` (each in its own frame); every
+    /// BVH is built here, once, and never refitted: rays are moved into the body frames.
+    pub fn new(terrain: &rpl_terrain::TriMesh, bodies: &[BodyMesh]) -> Result<Scene, RaycastError> {
+        let v: Vec<[f32; 3]> =
+            terrain.vertices.iter().map(|v| [v[0] as f32, v[1] as f32, v[2] as f32]).collect();
+        let terrain = trimesh("terrain", &v, &terrain.faces)?;
+        if bodies.len() > MAX_BODIES {
+            return Err(RaycastError::Mesh(format!(
+                "{} bodies, at most {MAX_BODIES}",
+                bodies.len()
+            )));
         }
-        let n = mesh.vertices.len() as u32;
-        if let Some(f) = mesh.faces.iter().find(|f| f.iter().any(|&i| i >= n)) {
-            return Err(RaycastError::Mesh(format!("face {f:?} names a vertex past {n}")));
-        }
-        let vertices = mesh
-            .vertices
+        let bodies = bodies
             .iter()
-            .map(|v| Vector::new(v[0] as f32, v[1] as f32, v[2] as f32))
-            .collect();
-        let terrain = TriMesh::new(vertices, mesh.faces.clone())
-            .map_err(|e| RaycastError::Mesh(format!("{e:?}")))?;
-        Ok(Scene { terrain })
+            .map(|b| {
+                let mesh = trimesh(&format!("body `{}`", b.name), &b.vertices, &b.faces)?;
+                let bb = mesh.local_aabb();
+                let corners = std::array::from_fn(|i| {
+                    let pick =
+                        |bit: usize, lo: f32, hi: f32| if i >> bit & 1 == 0 { lo } else { hi };
+                    Vector::new(
+                        pick(0, bb.mins.x, bb.maxs.x),
+                        pick(1, bb.mins.y, bb.maxs.y),
+                        pick(2, bb.mins.z, bb.maxs.z),
+                    )
+                });
+                Ok(Body { name: b.name.clone(), mesh, corners })
+            })
+            .collect::<Result<_, RaycastError>>()?;
+        Ok(Scene { terrain, bodies })
+    }
+
+    /// The bodies' names, in scene order (the order of [`View::bodies`]).
+    pub fn body_names(&self) -> impl Iterator<Item = &str> {
+        self.bodies.iter().map(|b| b.name.as_str())
     }
 
     /// Renders the z-depth image of `camera` at `camera_to_world` (its optical frame in the
-    /// world) into `out` (row-major, `height` rows of `width`); pixels whose ray meets nothing
-    /// within the far plane read `far`.
+    /// world) into `out` (row-major, `height` rows of `width`), terrain only; pixels whose ray
+    /// meets nothing within the far plane read `far`.
     pub fn render(
         &self,
         camera: &CameraModel,
         camera_to_world: &Isometry3<f64>,
         out: &mut [f32],
     ) -> Result<(), RaycastError> {
-        let want = camera.width * camera.height;
+        let view = View { camera, camera_to_world: *camera_to_world, bodies: &[] };
+        self.render_views(&[view], out, Culling::Bounds)
+    }
+
+    /// Renders every view (the paper's Alg. 1) into `out`, one `height x width` image per view
+    /// in order (all views must share the image size). Per pixel: the robot's bodies first, each
+    /// with the ray moved into its frame and the closest hit so far as the bound, then the
+    /// terrain within that bound; depth clipped at the far plane. Parallel over bands of rows of
+    /// every image (rayon); nothing is allocated.
+    pub fn render_views(
+        &self,
+        views: &[View<'_>],
+        out: &mut [f32],
+        culling: Culling,
+    ) -> Result<(), RaycastError> {
+        let Some(first) = views.first() else {
+            return if out.is_empty() {
+                Ok(())
+            } else {
+                Err(RaycastError::Buffer { got: out.len(), want: 0 })
+            };
+        };
+        let (w, h) = (first.camera.width, first.camera.height);
+        for (i, v) in views.iter().enumerate() {
+            if (v.camera.width, v.camera.height) != (w, h) {
+                return Err(RaycastError::View {
+                    index: i,
+                    reason: format!(
+                        "image {}x{} differs from the first view's {w}x{h}",
+                        v.camera.width, v.camera.height
+                    ),
+                });
+            }
+            if !v.bodies.is_empty() && v.bodies.len() != self.bodies.len() {
+                return Err(RaycastError::View {
+                    index: i,
+                    reason: format!(
+                        "{} body poses for {} bodies",
+                        v.bodies.len(),
+                        self.bodies.len()
+                    ),
+                });
+            }
+            if !finite(&v.camera_to_world) || !v.bodies.iter().all(finite) {
+                return Err(RaycastError::View { index: i, reason: "non-finite pose".into() });
+            }
+        }
+        let want = views.len() * w * h;
         if out.len() != want {
             return Err(RaycastError::Buffer { got: out.len(), want });
         }
-        let o = camera_to_world.translation.vector;
-        let origin = Vector::new(o.x as f32, o.y as f32, o.z as f32);
-        let rot = camera_to_world.rotation;
-        let far = camera.far as f32;
-        for v in 0..camera.height {
-            for u in 0..camera.width {
-                let d = rot * camera.ray(u, v);
-                let ray = Ray::new(origin, Vector::new(d.x as f32, d.y as f32, d.z as f32));
-                // The direction's z in the camera frame is 1: the time of impact is the depth.
-                let t = self.terrain.cast_ray(&Pose::IDENTITY, &ray, far, true);
-                out[v * camera.width + u] = t.map_or(far, |t| t.min(far));
+        const BAND: usize = 8;
+        out.par_chunks_mut(w * h).zip(views.par_iter()).for_each(|(img, view)| {
+            img.par_chunks_mut(w * BAND)
+                .enumerate()
+                .for_each(|(band, rows)| self.render_rows(view, band * BAND, rows, culling))
+        });
+        Ok(())
+    }
+
+    /// Rows `v0..` of `view` into `rows` (whole rows).
+    fn render_rows(&self, view: &View<'_>, v0: usize, rows: &mut [f32], culling: Culling) {
+        let cam = view.camera;
+        let (w, h) = (cam.width, cam.height);
+        let (rot, origin) = to_f32(&view.camera_to_world);
+        let far = cam.far as f32;
+        let mut cands = [NO_CANDIDATE; MAX_BODIES];
+        let mut n = 0;
+        for (b, (body, pose)) in self.bodies.iter().zip(view.bodies).enumerate() {
+            let (br, bt) = to_f32(pose);
+            let rot_t = br.transpose();
+            let mut cand = Candidate {
+                body: b,
+                rect: [0, w, 0, h],
+                rot: rot_t * rot,
+                origin: rot_t * (origin - bt),
+                near: 0.0,
+            };
+            if culling == Culling::Bounds {
+                // The body's bounding box in the camera frame: world = R_b x + t_b, camera =
+                // R_c^T (world - o).
+                let to_cam = rot.transpose();
+                let z: [Vector; 8] =
+                    std::array::from_fn(|i| to_cam * (br * body.corners[i] + bt - origin));
+                let (zmin, zmax) = z
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
+                if zmax <= 0.0 || zmin >= far {
+                    continue; // behind the camera or beyond the far plane
+                }
+                cand.near = zmin;
+                if zmin > 1e-3 {
+                    let (fx, fy, cx, cy) =
+                        (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
+                    let (mut u_lo, mut u_hi, mut v_lo, mut v_hi) =
+                        (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+                    for p in &z {
+                        let (u, v) = (fx * p.x / p.z + cx, fy * p.y / p.z + cy);
+                        (u_lo, u_hi, v_lo, v_hi) =
+                            (u_lo.min(u), u_hi.max(u), v_lo.min(v), v_hi.max(v));
+                    }
+                    // Pixel u is cast through u + 0.5; one pixel of margin for rounding.
+                    let lo =
+                        |x: f32, n: usize| ((x - 0.5).ceil() - 1.0).clamp(0.0, n as f32) as usize;
+                    let hi =
+                        |x: f32, n: usize| ((x - 0.5).floor() + 2.0).clamp(0.0, n as f32) as usize;
+                    cand.rect = [lo(u_lo, w), hi(u_hi, w), lo(v_lo, h), hi(v_hi, h)];
+                    if cand.rect[0] >= cand.rect[1] || cand.rect[2] >= cand.rect[3] {
+                        continue;
+                    }
+                }
+            }
+            cands[n] = cand;
+            n += 1;
+        }
+        let cands = &mut cands[..n];
+        if culling == Culling::Bounds {
+            cands.sort_unstable_by(|a, b| a.near.total_cmp(&b.near));
+        }
+        let (fx, fy, cx, cy) = (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
+        for (dv, row) in rows.chunks_exact_mut(w).enumerate() {
+            let v = v0 + dv;
+            let y = (v as f32 + 0.5 - cy) / fy;
+            for (u, px) in row.iter_mut().enumerate() {
+                // Camera-frame z of the direction is 1: times of impact are z-depths.
+                let dc = Vector::new((u as f32 + 0.5 - cx) / fx, y, 1.0);
+                let d = rot * dc;
+                let mut best = far;
+                for c in cands.iter() {
+                    if u < c.rect[0] || u >= c.rect[1] || v < c.rect[2] || v >= c.rect[3] {
+                        continue;
+                    }
+                    let ray = Ray::new(c.origin, c.rot * dc);
+                    if let Some(t) = self.bodies[c.body].mesh.cast_local_ray(&ray, best, false) {
+                        best = best.min(t);
+                    }
+                }
+                if let Some(t) = self.terrain.cast_local_ray(&Ray::new(origin, d), best, true) {
+                    best = best.min(t);
+                }
+                *px = best;
             }
         }
-        Ok(())
     }
 }
 
@@ -178,13 +433,7 @@ mod tests {
     use super::*;
 
     fn mesh(parts: &[rpl_terrain::ConvexPart]) -> Mesh {
-        let mut m = Mesh::default();
-        for p in parts {
-            let base = m.vertices.len() as u32;
-            m.vertices.extend_from_slice(&p.vertices);
-            m.faces.extend(p.faces.iter().map(|f| [f[0] + base, f[1] + base, f[2] + base]));
-        }
-        m
+        Mesh::from_parts(parts)
     }
 
     fn ground() -> Scene {

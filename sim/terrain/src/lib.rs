@@ -73,16 +73,23 @@ pub enum TerrainError {
     },
 }
 
-impl Terrain {
-    /// All parts' triangles in one mesh (vertex indices re-based).
-    pub fn mesh(&self) -> TriMesh {
+impl TriMesh {
+    /// All `parts`' triangles in one mesh (vertex indices re-based).
+    pub fn from_parts(parts: &[ConvexPart]) -> TriMesh {
         let mut m = TriMesh::default();
-        for p in &self.parts {
+        for p in parts {
             let base = m.vertices.len() as u32;
             m.vertices.extend_from_slice(&p.vertices);
             m.faces.extend(p.faces.iter().map(|f| [f[0] + base, f[1] + base, f[2] + base]));
         }
         m
+    }
+}
+
+impl Terrain {
+    /// All parts' triangles in one mesh (vertex indices re-based).
+    pub fn mesh(&self) -> TriMesh {
+        TriMesh::from_parts(&self.parts)
     }
 
     /// Height of the highest surface at (x, y), if any part covers that point.
