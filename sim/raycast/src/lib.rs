@@ -11,11 +11,15 @@
 //! the pixel rectangle their bounding box projects to, nearest first) changes no pixel.
 //! [`scene_file`] is the `.npz` exchange format other ray casters are benchmarked on.
 //!
-//! What it does not do yet (issue 7): the realism models (noise, dropout, latency, randomized
-//! extrinsics, ZED invalid-pixel conventions) and the height-map sampler; it knows nothing of
-//! MuJoCo (`rpl-sim` supplies the meshes and poses).
+//! [`sensor`] turns ideal images into what a ZED reports (noise, dropout, invalid-pixel
+//! conventions, latency) and draws per-env camera randomization; [`Scene::height_map`] samples
+//! the experts' robot-centred height map.
+//!
+//! What it does not do: it knows nothing of MuJoCo (`rpl-sim` supplies the meshes and poses)
+//! or of DDS (the sim node publishes the images).
 
 pub mod scene_file;
+pub mod sensor;
 
 use nalgebra::{Isometry3, Rotation3, Vector3};
 use parry3d::{
@@ -131,6 +135,29 @@ pub fn optical_to_body() -> Rotation3<f64> {
     ))
 }
 
+/// A robot-centred, yaw-aligned grid of height samples: `length` along the robot's x,
+/// `width` along its y, one point every `resolution` (both ends included).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeightGrid {
+    /// Extent along x (m).
+    pub length: f64,
+    /// Extent along y (m).
+    pub width: f64,
+    /// Spacing (m).
+    pub resolution: f64,
+}
+
+impl HeightGrid {
+    /// The paper's expert height map: 1.6 m x 1.0 m at 0.1 m (17 x 11 points).
+    pub const PAPER: HeightGrid = HeightGrid { length: 1.6, width: 1.0, resolution: 0.1 };
+
+    /// Points along x and along y.
+    pub fn points(&self) -> (usize, usize) {
+        let n = |extent: f64| (extent / self.resolution).round() as usize + 1;
+        (n(self.length), n(self.width))
+    }
+}
+
 /// Most bodies a scene may hold (per-view culling state lives on the stack).
 pub const MAX_BODIES: usize = 64;
 
@@ -151,6 +178,33 @@ struct Body {
     mesh: TriMesh,
     /// Local bounding box corners.
     corners: [Vector; 8],
+    /// Local bounding box, grown a little so the pre-test never rejects a ray parry would hit.
+    lo: Vector,
+    hi: Vector,
+}
+
+/// Whether the ray `o + t d` can meet the box `[lo, hi]` for some `t` in `[0, max]` (slabs;
+/// conservative: a degenerate axis only rejects when the origin is outside that slab).
+#[inline(always)]
+fn may_hit_box(o: Vector, d: Vector, lo: Vector, hi: Vector, max: f32) -> bool {
+    let (mut t0, mut t1) = (0.0f32, max);
+    for ((o, d), (lo, hi)) in [(o.x, d.x), (o.y, d.y), (o.z, d.z)].into_iter().zip([
+        (lo.x, hi.x),
+        (lo.y, hi.y),
+        (lo.z, hi.z),
+    ]) {
+        if d == 0.0 {
+            if o < lo || o > hi {
+                return false;
+            }
+            continue;
+        }
+        let inv = 1.0 / d;
+        let (a, b) = ((lo - o) * inv, (hi - o) * inv);
+        t0 = t0.max(a.min(b));
+        t1 = t1.min(a.max(b));
+    }
+    t0 <= t1
 }
 
 /// How [`Scene::render_views`] picks the bodies a ray is tested against. Both give the same
@@ -259,10 +313,48 @@ impl Scene {
                         pick(2, bb.mins.z, bb.maxs.z),
                     )
                 });
-                Ok(Body { name: b.name.clone(), mesh, corners })
+                let grow = 1e-4 * (bb.maxs - bb.mins).max_element().max(1.0);
+                let (lo, hi) = (bb.mins - Vector::splat(grow), bb.maxs + Vector::splat(grow));
+                Ok(Body { name: b.name.clone(), mesh, corners, lo, hi })
             })
             .collect::<Result<_, RaycastError>>()?;
         Ok(Scene { terrain, bodies })
+    }
+
+    /// The terrain height under each point of `grid` centred at `base_xy` and turned by `yaw`
+    /// (the experts' privileged height map), into `out` (x-major: `out[i * ny + j]` is the point
+    /// `i` steps forward and `j` steps left of the grid's back-right corner). NaN where no
+    /// terrain lies below the point (off the map, or over a bottomless gap).
+    pub fn height_map(
+        &self,
+        grid: &HeightGrid,
+        base_xy: [f64; 2],
+        yaw: f64,
+        out: &mut [f32],
+    ) -> Result<(), RaycastError> {
+        let (nx, ny) = grid.points();
+        if out.len() != nx * ny {
+            return Err(RaycastError::Buffer { got: out.len(), want: nx * ny });
+        }
+        if !(base_xy.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
+            return Err(RaycastError::View { index: 0, reason: "non-finite base pose".into() });
+        }
+        let bb = self.terrain.local_aabb();
+        let top = bb.maxs.z + 1.0;
+        let depth = top - bb.mins.z + 1.0;
+        let (s, c) = yaw.sin_cos();
+        for i in 0..nx {
+            let x = -grid.length / 2.0 + i as f64 * grid.resolution;
+            for j in 0..ny {
+                let y = -grid.width / 2.0 + j as f64 * grid.resolution;
+                let (wx, wy) = (base_xy[0] + c * x - s * y, base_xy[1] + s * x + c * y);
+                let ray =
+                    Ray::new(Vector::new(wx as f32, wy as f32, top), Vector::new(0.0, 0.0, -1.0));
+                out[i * ny + j] =
+                    self.terrain.cast_local_ray(&ray, depth, true).map_or(f32::NAN, |t| top - t);
+            }
+        }
+        Ok(())
     }
 
     /// The bodies' names, in scene order (the order of [`View::bodies`]).
@@ -408,11 +500,22 @@ impl Scene {
                 let d = rot * dc;
                 let mut best = far;
                 for c in cands.iter() {
+                    // Sorted by nearest possible depth: nothing after this can beat `best`.
+                    if culling == Culling::Bounds && c.near >= best {
+                        break;
+                    }
                     if u < c.rect[0] || u >= c.rect[1] || v < c.rect[2] || v >= c.rect[3] {
                         continue;
                     }
-                    let ray = Ray::new(c.origin, c.rot * dc);
-                    if let Some(t) = self.bodies[c.body].mesh.cast_local_ray(&ray, best, false) {
+                    let body = &self.bodies[c.body];
+                    let dl = c.rot * dc;
+                    if culling == Culling::Bounds
+                        && !may_hit_box(c.origin, dl, body.lo, body.hi, best)
+                    {
+                        continue;
+                    }
+                    let ray = Ray::new(c.origin, dl);
+                    if let Some(t) = body.mesh.cast_local_ray(&ray, best, false) {
                         best = best.min(t);
                     }
                 }
