@@ -1,6 +1,6 @@
 # What a sim run records (rpl-launch starts rpl-record with this and --output <run folder>):
 # the robot's interface, the policy path, commands, bridge status, heartbeats, sim time and
-# ground truth. Add depth topics here when the cameras exist.
+# ground truth. (The falcon_sim_depth profile records every topic by discovery, cameras included.)
 runtime:
   dds:
     network: loopback

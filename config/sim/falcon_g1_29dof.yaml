@@ -56,3 +56,26 @@ sim:
   lockstep:
     timeout: 1.0
     start_timeout: 60.0
+# Simulated depth cameras (the ZED ROS 2 wrapper's topics: /<name>/zed_node/depth/depth_registered
+# as sensor_msgs/Image 32FC1 in metres, and .../camera_info), rendered by rpl-raycast from the
+# robot's visual meshes and the terrain on sim time. Off here (the FALCON policy is blind);
+# config/launch/falcon_sim_depth.yaml turns them on.
+depth:
+  enabled: false
+  cameras:   # mounts on the torso link (x forward, y left, z up), looking 40 deg down
+    - {name: front, body: torso_link, position: [0.09, 0.0, 0.36], yaw_deg: 0.0, pitch_deg: 40.0}
+    - {name: rear, body: torso_link, position: [-0.09, 0.0, 0.36], yaw_deg: 180.0, pitch_deg: 40.0}
+  rate_hz: 10.0            # frames per second of sim time
+  width: 240               # the ZED 2i as the paper simulates it
+  height: 135
+  hfov_deg: 101.0
+  vfov_deg: 69.0
+  far: 5.0                 # m: the ray caster's far plane (nothing hit reads +inf)
+  visual_group: 1          # MJCF geom group of the visual meshes
+  noise_per_m: 0.1         # the paper: sigma = 0.1 x depth
+  dropout: 0.05            # the paper: 5 % of pixels without a measurement (NaN)
+  min_depth: 0.3           # m: closer reads -inf (ZED 2i minimum range)
+  max_depth: 20.0          # m: farther reads +inf
+  latency: 0.02            # s of sim time from capture to delivery (the stamp is the capture)
+  randomize: false         # true: the paper's mount translation/rotation/FOV ranges, drawn once
+  seed: 0

@@ -14,12 +14,14 @@
 //!   allow) or in real time; `rpl-sim-bench` measures it.
 //!
 //! - [`bodies`]: the robot's visual meshes per body and their poses, for the depth renderer
-//!   (`rpl-raycast`).
+//!   (`rpl-raycast`); [`depth::DepthSim`]: cameras mounted on the robot, rendered at a fixed rate
+//!   on sim time with noise, dropout, ZED invalid pixels, randomized mounts and latency.
 //!
 //! What it does not do: no rendering itself (the depth ray caster is its own crate), no policy.
 
 pub mod bodies;
 pub mod config;
+pub mod depth;
 pub mod gate;
 pub mod imu;
 pub mod node;

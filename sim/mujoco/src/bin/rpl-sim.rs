@@ -11,11 +11,12 @@ use rpl_msgs::{
     },
     nav_msgs::Odometry,
     rosgraph_msgs::Clock,
+    sensor_msgs::{CameraInfo, Image},
     std_msgs::Header,
     unitree_hg::{LowCmd, LowState},
 };
 use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Subscription, Waiter, Wake, dds, paths};
-use rpl_sim::{BaseState, Sim, config::Mode, node::SimNodeConfig};
+use rpl_sim::{BaseState, Sim, config::Mode, depth::DepthSim, node::SimNodeConfig};
 
 #[derive(Parser)]
 #[command(name = "rpl-sim", version, about = "MuJoCo G1 speaking rt/lowcmd and rt/lowstate")]
@@ -30,6 +31,29 @@ struct Io {
     clock: Publisher<Clock>,
     truth: Publisher<Odometry>,
     waiter: Waiter,
+    depth: Option<DepthIo>,
+}
+
+/// The simulated cameras and their ZED-wrapper-like topics.
+struct DepthIo {
+    sim: DepthSim,
+    images: Vec<Publisher<Image>>,
+    infos: Vec<Publisher<CameraInfo>>,
+    frames: Vec<String>,
+}
+
+fn camera_info(stamp: Time, frame: &str, c: &rpl_raycast::CameraModel) -> CameraInfo {
+    CameraInfo {
+        header: Header::new(stamp, frame),
+        height: c.height as u32,
+        width: c.width as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..CameraInfo::default()
+    }
 }
 
 #[derive(Default)]
@@ -53,12 +77,34 @@ fn main() -> anyhow::Result<()> {
     let mut lowcmd = node.subscription::<LowCmd>(&t.lowcmd, Qos::Control)?;
     let mut waiter = node.waiter()?;
     waiter.register(&mut lowcmd)?;
+    let depth = match cfg.depth.as_ref().filter(|d| d.enabled) {
+        Some(d) => {
+            let cams = DepthSim::new(d, sim.world()).context("building the depth cameras")?;
+            let topic = |name: &str, what: &str| format!("/{name}/zed_node/depth/{what}");
+            let images = d
+                .cameras
+                .iter()
+                .map(|c| node.publisher(&topic(&c.name, "depth_registered"), Qos::Sensor))
+                .collect::<Result<_, _>>()?;
+            let infos = d
+                .cameras
+                .iter()
+                .map(|c| node.publisher(&topic(&c.name, "camera_info"), Qos::Sensor))
+                .collect::<Result<_, _>>()?;
+            let frames =
+                d.cameras.iter().map(|c| format!("{}_left_camera_optical_frame", c.name)).collect();
+            tracing::info!(cameras = d.cameras.len(), rate_hz = d.rate_hz, "depth cameras on");
+            Some(DepthIo { sim: cams, images, infos, frames })
+        }
+        None => None,
+    };
     let mut io = Io {
         lowcmd,
         lowstate: node.publisher(&t.lowstate, Qos::Control)?,
         clock: node.publisher(&t.clock, Qos::Control)?,
         truth: node.publisher(&t.ground_truth, Qos::Control)?,
         waiter,
+        depth,
     };
     tracing::info!(
         model = %model.display(),
@@ -128,6 +174,34 @@ fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) {
         io.truth.publish(odometry(stamp, &sim.world().base_state())).is_ok(),
     ];
     stats.publish_failures += ok.iter().filter(|o| !**o).count() as u64;
+    if let Some(d) = io.depth.as_mut() {
+        let DepthIo { sim: cams, images, infos, frames } = d;
+        let models: Vec<rpl_raycast::CameraModel> =
+            (0..frames.len()).map(|i| *cams.camera(i)).collect();
+        let mut failed = 0;
+        let r = cams.after_step(sim.world(), sim.world().time(), |f| {
+            let stamp = Time::from_secs_f64(f.stamp);
+            let c = &models[f.camera];
+            let img = Image {
+                header: Header::new(stamp, &frames[f.camera]),
+                height: c.height as u32,
+                width: c.width as u32,
+                encoding: "32FC1".into(),
+                is_bigendian: 0,
+                step: c.width as u32 * 4,
+                data: f.data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            };
+            failed += u64::from(images[f.camera].publish(img).is_err());
+            failed += u64::from(
+                infos[f.camera].publish(camera_info(stamp, &frames[f.camera], c)).is_err(),
+            );
+        });
+        if let Err(e) = r {
+            tracing::warn!(error = %e, "depth frame not rendered");
+            failed += 1;
+        }
+        stats.publish_failures += failed;
+    }
 }
 
 fn odometry(stamp: Time, b: &BaseState) -> Odometry {

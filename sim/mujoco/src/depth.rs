@@ -1,0 +1,362 @@
+//! Simulated depth cameras: the robot's own visual meshes and the terrain rendered by
+//! `rpl-raycast` from cameras mounted on the robot's bodies, made realistic (noise, dropout,
+//! ZED invalid-pixel conventions, randomized mounts and fields of view, latency), at a fixed
+//! rate on sim time. Pure: the node publishes what [`DepthSim::after_step`] delivers.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rpl_raycast::{
+    CameraModel, Culling, Scene, View, optical_to_body,
+    sensor::{CameraRandomization, DelayLine, SensorModel},
+};
+use rpl_runtime::config::{KeyError, Validate};
+use serde::Deserialize;
+
+use crate::{SimError, World, bodies};
+
+/// One camera on the robot.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimCamera {
+    /// Name; the topics are `/<name>/zed_node/depth/depth_registered` and `.../camera_info`.
+    pub name: String,
+    /// The body it is mounted on (a body with visual meshes, e.g. `torso_link`).
+    pub body: String,
+    /// Position in the body frame (m).
+    pub position: [f64; 3],
+    /// Yaw and pitch-down of its view in the body frame (deg): 0, 40 looks forward, 40 deg down.
+    pub yaw_deg: f64,
+    /// Pitch down (deg).
+    pub pitch_deg: f64,
+}
+
+/// The `depth:` section of the sim node.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthSimConfig {
+    /// Render at all.
+    #[serde(default)]
+    pub enabled: bool,
+    /// Cameras.
+    pub cameras: Vec<SimCamera>,
+    /// Frames per second of sim time.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Image size and field of view (the paper: 240 x 135, 101 x 69 deg).
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Horizontal field of view (deg).
+    pub hfov_deg: f64,
+    /// Vertical field of view (deg).
+    pub vfov_deg: f64,
+    /// Far plane of the ray caster (m).
+    pub far: f64,
+    /// MJCF geom group of the visual meshes.
+    #[serde(default = "default_group")]
+    pub visual_group: i32,
+    /// Noise per metre of depth.
+    #[serde(default)]
+    pub noise_per_m: f64,
+    /// Pixel dropout probability.
+    #[serde(default)]
+    pub dropout: f64,
+    /// Minimum range (m; closer reads -inf).
+    #[serde(default = "default_min")]
+    pub min_depth: f64,
+    /// Maximum range (m; farther reads +inf).
+    #[serde(default = "default_max")]
+    pub max_depth: f64,
+    /// Processing latency (s of sim time).
+    #[serde(default)]
+    pub latency: f64,
+    /// Randomize mounts and fields of view (the paper's ranges) once per run.
+    #[serde(default)]
+    pub randomize: bool,
+    /// Seed of the noise, dropout and randomization.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_rate() -> f64 {
+    10.0
+}
+
+fn default_group() -> i32 {
+    1
+}
+
+fn default_min() -> f64 {
+    0.3
+}
+
+fn default_max() -> f64 {
+    20.0
+}
+
+impl Validate for DepthSimConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.enabled && self.cameras.is_empty() {
+            return Err(KeyError::new("cameras", "at least one camera"));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(KeyError::new("rate_hz", "must be > 0"));
+        }
+        self.model().map_err(|e| KeyError::new("width", e.to_string()))?;
+        self.sensor().validate().map_err(|e| KeyError::new("dropout", e.to_string()))?;
+        if !(self.latency.is_finite() && self.latency >= 0.0) {
+            return Err(KeyError::new("latency", "must be >= 0 s"));
+        }
+        Ok(())
+    }
+}
+
+impl DepthSimConfig {
+    fn model(&self) -> Result<CameraModel, rpl_raycast::RaycastError> {
+        CameraModel::from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg, self.far)
+    }
+
+    fn sensor(&self) -> SensorModel {
+        SensorModel {
+            noise_per_m: self.noise_per_m,
+            dropout: self.dropout,
+            min_depth: self.min_depth,
+            max_depth: self.max_depth,
+        }
+    }
+}
+
+/// A frame ready to publish.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// Which camera (config order).
+    pub camera: usize,
+    /// Capture time (sim s).
+    pub stamp: f64,
+    /// Depth in metres with the ZED conventions, row-major.
+    pub data: &'a [f32],
+}
+
+/// The cameras of one robot.
+pub struct DepthSim {
+    cfg: DepthSimConfig,
+    scene: Scene,
+    body_ids: Vec<usize>,
+    /// Per camera: index of its mount in the scene's bodies, and the mount (optical frame in
+    /// the body frame).
+    mounts: Vec<(usize, Isometry3<f64>)>,
+    models: Vec<CameraModel>,
+    sensor: SensorModel,
+    lines: Vec<DelayLine>,
+    rng: ChaCha8Rng,
+    poses: Vec<Isometry3<f64>>,
+    ideal: Vec<f32>,
+    noisy: Vec<f32>,
+    out: Vec<f32>,
+    next_capture: f64,
+    captured: u64,
+}
+
+impl DepthSim {
+    /// The cameras of `cfg` on `world`'s robot and terrain (meshes read once).
+    pub fn new(cfg: &DepthSimConfig, world: &World) -> Result<DepthSim, SimError> {
+        let err =
+            |key: &str, message: String| SimError::Config { key: format!("depth.{key}"), message };
+        let terrain = match world.terrain() {
+            Some(t) => t.mesh(),
+            None => rpl_terrain::TriMesh::from_parts(&[rpl_terrain::box_part(
+                [-50.0, -50.0, -1.0],
+                [50.0, 50.0, 0.0],
+            )]),
+        };
+        let (meshes, body_ids) = bodies::visual_meshes(world, cfg.visual_group)?;
+        let scene =
+            Scene::new(&terrain, &meshes).map_err(|e| err("visual_group", e.to_string()))?;
+        let base = cfg.model().map_err(|e| err("width", e.to_string()))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let random = CameraRandomization::default();
+        let mut mounts = Vec::new();
+        let mut models = Vec::new();
+        for (i, c) in cfg.cameras.iter().enumerate() {
+            let b = meshes.iter().position(|m| m.name == c.body).ok_or_else(|| {
+                err(
+                    &format!("cameras[{i}].body"),
+                    format!("no body `{}` with visual meshes", c.body),
+                )
+            })?;
+            let r = UnitQuaternion::from_euler_angles(
+                0.0,
+                c.pitch_deg.to_radians(),
+                c.yaw_deg.to_radians(),
+            ) * UnitQuaternion::from_rotation_matrix(&optical_to_body());
+            let p = c.position;
+            let mut mount = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), r);
+            let mut model = base;
+            if cfg.randomize {
+                let d = random.sample(&mut rng);
+                // The offset is in the camera's body-like frame (x forward), not the optical one.
+                let body_like = Isometry3::from_parts(
+                    mount.translation,
+                    UnitQuaternion::from_euler_angles(
+                        0.0,
+                        c.pitch_deg.to_radians(),
+                        c.yaw_deg.to_radians(),
+                    ),
+                );
+                mount = body_like
+                    * d.offset
+                    * Isometry3::from_parts(
+                        Translation3::identity(),
+                        UnitQuaternion::from_rotation_matrix(&optical_to_body()),
+                    );
+                model = d.camera(&base).map_err(|e| err("hfov_deg", e.to_string()))?;
+            }
+            mounts.push((b, mount));
+            models.push(model);
+        }
+        let pixels = cfg.width * cfg.height;
+        let n = cfg.cameras.len();
+        // Frames in flight: latency x rate, plus slack.
+        let capacity = (cfg.latency * cfg.rate_hz).ceil() as usize + 2;
+        let lines = (0..n)
+            .map(|_| DelayLine::new(cfg.latency, pixels, capacity))
+            .collect::<Result<_, _>>()
+            .map_err(|e| err("latency", e.to_string()))?;
+        Ok(DepthSim {
+            cfg: cfg.clone(),
+            scene,
+            poses: vec![Isometry3::identity(); body_ids.len()],
+            body_ids,
+            mounts,
+            models,
+            sensor: cfg.sensor(),
+            lines,
+            rng,
+            ideal: vec![0.0; n * pixels],
+            noisy: vec![0.0; n * pixels],
+            out: vec![0.0; pixels],
+            next_capture: 0.0,
+            captured: 0,
+        })
+    }
+
+    /// The camera model of camera `i` (after randomization).
+    pub fn camera(&self, i: usize) -> &CameraModel {
+        &self.models[i]
+    }
+
+    /// The config.
+    pub fn config(&self) -> &DepthSimConfig {
+        &self.cfg
+    }
+
+    /// Camera `i`'s optical frame in the world at the last render.
+    pub fn last_camera_pose(&self, i: usize) -> Isometry3<f64> {
+        let (b, m) = self.mounts[i];
+        self.poses[b] * m
+    }
+
+    /// Frames rendered so far (per camera).
+    pub fn captured(&self) -> u64 {
+        self.captured
+    }
+
+    /// The ideal z-depth images of the current state (camera-major), for tests and tools.
+    pub fn render_now(&mut self, world: &World) -> Result<&[f32], SimError> {
+        world.body_poses(&self.body_ids, &mut self.poses);
+        let views: Vec<View> = self
+            .mounts
+            .iter()
+            .zip(&self.models)
+            .map(|((b, m), model)| View {
+                camera: model,
+                camera_to_world: self.poses[*b] * m,
+                bodies: &self.poses,
+            })
+            .collect();
+        self.scene
+            .render_views(&views, &mut self.ideal, Culling::Bounds)
+            .map_err(|e| SimError::Config { key: "depth".into(), message: e.to_string() })?;
+        Ok(&self.ideal)
+    }
+
+    /// After a physics step at sim time `t`: captures when a frame is due (every 1/rate s from
+    /// t = 0) and hands every frame whose latency has passed to `deliver`.
+    pub fn after_step(
+        &mut self,
+        world: &World,
+        t: f64,
+        mut deliver: impl FnMut(Frame<'_>),
+    ) -> Result<(), SimError> {
+        let pixels = self.cfg.width * self.cfg.height;
+        if t + 1e-9 >= self.next_capture {
+            self.render_now(world)?;
+            for (i, line) in self.lines.iter_mut().enumerate() {
+                let range = i * pixels..(i + 1) * pixels;
+                let far = self.models[i].far as f32;
+                self.sensor.apply(
+                    &self.ideal[range.clone()],
+                    far,
+                    &mut self.rng,
+                    &mut self.noisy[range.clone()],
+                );
+                // A full line drops its oldest frame, which the delivery below would skip anyway.
+                let _ = line.push(t, &self.noisy[range]);
+            }
+            self.captured += 1;
+            self.next_capture += 1.0 / self.cfg.rate_hz;
+            if self.next_capture <= t {
+                self.next_capture = t + 1.0 / self.cfg.rate_hz;
+            }
+        }
+        for (i, line) in self.lines.iter_mut().enumerate() {
+            if let Some(stamp) = line.pop_due(t, &mut self.out) {
+                deliver(Frame { camera: i, stamp, data: &self.out });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Writes depth images side by side as an 8-bit RGB PNG: `near` white to `far` black, no
+/// measurement (NaN) dark red, too close (-inf) blue, too far (+inf) black.
+pub fn write_png(
+    path: &std::path::Path,
+    images: &[&[f32]],
+    width: usize,
+    height: usize,
+    near: f32,
+    far: f32,
+) -> Result<(), SimError> {
+    let io = |e: String| SimError::Config {
+        key: "png".into(),
+        message: format!("{}: {e}", path.display()),
+    };
+    let total = width * images.len();
+    let mut rgb = vec![0u8; total * height * 3];
+    for (k, img) in images.iter().enumerate() {
+        for y in 0..height {
+            for x in 0..width {
+                let d = img[y * width + x];
+                let px = if d.is_nan() {
+                    [120, 0, 0]
+                } else if d == f32::NEG_INFINITY {
+                    [0, 0, 200]
+                } else {
+                    let g = (255.0 * (1.0 - ((d - near) / (far - near)).clamp(0.0, 1.0))) as u8;
+                    [g, g, g]
+                };
+                let at = (y * total + k * width + x) * 3;
+                rgb[at..at + 3].copy_from_slice(&px);
+            }
+        }
+    }
+    let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), total as u32, height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(|e| io(e.to_string()))?;
+    w.write_image_data(&rgb).map_err(|e| io(e.to_string()))?;
+    Ok(())
+}

@@ -1,0 +1,68 @@
+"""The perception path from outside, on DDS: the sim's depth cameras publish like the ZED ROS 2
+wrapper (sensor_msgs/Image 32FC1 in metres with the ZED's invalid-pixel conventions, camera_info
+with the intrinsics) at 10 Hz of sim time, and rpl-depth-preprocess stacks front and rear into
+/rpl/perception for a policy; an independent reader (mcap + mcap-ros2-support) decodes them from
+the run's recording.
+"""
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from test_launch import launch
+
+
+@pytest.fixture(scope="module")
+def depth_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("depth") / "stand"
+    code, summary, out = launch(run_dir, "--profile", "falcon_sim_depth", "--scenario", "falcon_stand",
+                                "--duration", "2")
+    assert code == 0, out[-4000:]
+    msgs = {}
+    with open(run_dir / "recording.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            msgs.setdefault(channel.topic, []).append(decoded)
+    return summary, msgs
+
+
+def stamp(h):
+    return h.stamp.sec + h.stamp.nanosec * 1e-9
+
+
+def test_the_sim_publishes_zed_like_depth_at_10_hz_of_sim_time(depth_run):
+    summary, msgs = depth_run
+    for cam in ("front", "rear"):
+        images = msgs[f"/{cam}/zed_node/depth/depth_registered"]
+        infos = msgs[f"/{cam}/zed_node/depth/camera_info"]
+        assert 15 <= len(images) <= 21, len(images)  # 2 s at 10 Hz (the recorder finds them late)
+        stamps = [stamp(i.header) for i in images]
+        assert np.allclose(np.diff(stamps), 0.1, atol=1e-6), stamps
+        img = images[-1]
+        assert (img.width, img.height, img.encoding, img.is_bigendian, img.step) == (240, 135, "32FC1", 0, 960)
+        d = np.frombuffer(bytes(img.data), dtype="<f4").reshape(135, 240)
+        valid = np.isfinite(d)
+        assert np.isnan(d).mean() == pytest.approx(0.05 * (d != np.inf).mean(), abs=0.01), "dropout"
+        assert valid.mean() > 0.3 and (d[valid] >= 0.3).all() and (d[valid] <= 20.0).all()
+        info = infos[-1]
+        k = np.array(info.k).reshape(3, 3)
+        assert (info.width, info.height) == (240, 135)
+        assert k[0, 0] == pytest.approx(120 / np.tan(np.radians(50.5))) and k[0, 2] == 120.0
+        assert img.header.frame_id == info.header.frame_id == f"{cam}_left_camera_optical_frame"
+
+
+def test_preprocessing_stacks_front_and_rear_for_the_policy(depth_run):
+    _, msgs = depth_run
+    obs = msgs["/rpl/perception"]
+    assert len(obs) >= 10
+    o = obs[-1]
+    assert list(o.camera_names) == ["front", "rear"]
+    assert (o.width, o.height, o.near, o.far) == (48, 27, pytest.approx(0.3), pytest.approx(3.0))
+    data = np.array(o.data, dtype=np.float32).reshape(2, 27, 48)
+    assert np.isfinite(data).all() and (data >= 0.3 - 1e-6).all() and (data <= 3.0 + 1e-6).all()
+    # Standing still: zero velocity, so DFSV weighs both cameras the same, and low.
+    assert o.dfsv_scales[0] == pytest.approx(o.dfsv_scales[1]) and o.dfsv_scales[0] < 0.5
+    # Each observation pairs one front and one rear frame; the header is the newer capture.
+    src = [s.sec + s.nanosec * 1e-9 for s in o.source_stamps]
+    assert stamp(o.header) == pytest.approx(max(src)) and abs(src[0] - src[1]) < 0.11
