@@ -18,6 +18,7 @@
 //! What it does not do: it knows nothing of MuJoCo (`rpl-sim` supplies the meshes and poses)
 //! or of DDS (the sim node publishes the images).
 
+mod bvh;
 pub mod scene_file;
 pub mod sensor;
 
@@ -175,7 +176,7 @@ pub struct BodyMesh {
 
 struct Body {
     name: String,
-    mesh: TriMesh,
+    bvh: bvh::Bvh,
     /// Local bounding box corners.
     corners: [Vector; 8],
     /// Local bounding box, grown a little so the pre-test never rejects a ray parry would hit.
@@ -234,11 +235,16 @@ pub struct View<'a> {
 
 /// The static terrain and the robot's bodies a camera sees.
 pub struct Scene {
+    /// The terrain in parry3d (its BVH handles the terrain's few, large, overlapping triangles
+    /// better than [`bvh::Bvh`], which is tuned for the bodies' many small ones).
     terrain: TriMesh,
+    /// Lowest and highest terrain z.
+    terrain_z: (f32, f32),
     bodies: Vec<Body>,
 }
 
-fn trimesh(what: &str, vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<TriMesh, RaycastError> {
+/// Checks a mesh: triangles, indices in range, finite vertices.
+fn check_mesh(what: &str, vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<(), RaycastError> {
     if faces.is_empty() {
         return Err(RaycastError::Mesh(format!("{what}: no triangles")));
     }
@@ -249,8 +255,7 @@ fn trimesh(what: &str, vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<TriM
     if vertices.iter().flatten().any(|v| !v.is_finite()) {
         return Err(RaycastError::Mesh(format!("{what}: non-finite vertex")));
     }
-    let vertices = vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-    TriMesh::new(vertices, faces.to_vec()).map_err(|e| RaycastError::Mesh(format!("{what}: {e:?}")))
+    Ok(())
 }
 
 /// Per view and body: what a ray needs to be tested in the body frame.
@@ -292,7 +297,13 @@ impl Scene {
     pub fn new(terrain: &rpl_terrain::TriMesh, bodies: &[BodyMesh]) -> Result<Scene, RaycastError> {
         let v: Vec<[f32; 3]> =
             terrain.vertices.iter().map(|v| [v[0] as f32, v[1] as f32, v[2] as f32]).collect();
-        let terrain = trimesh("terrain", &v, &terrain.faces)?;
+        check_mesh("terrain", &v, &terrain.faces)?;
+        let terrain_z = v
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+        let vertices = v.iter().map(|p| Vector::new(p[0], p[1], p[2])).collect();
+        let terrain = TriMesh::new(vertices, terrain.faces.clone())
+            .map_err(|e| RaycastError::Mesh(format!("terrain: {e:?}")))?;
         if bodies.len() > MAX_BODIES {
             return Err(RaycastError::Mesh(format!(
                 "{} bodies, at most {MAX_BODIES}",
@@ -302,8 +313,10 @@ impl Scene {
         let bodies = bodies
             .iter()
             .map(|b| {
-                let mesh = trimesh(&format!("body `{}`", b.name), &b.vertices, &b.faces)?;
-                let bb = mesh.local_aabb();
+                check_mesh(&format!("body `{}`", b.name), &b.vertices, &b.faces)?;
+                let bvh = bvh::Bvh::new(&b.vertices, &b.faces);
+                let (mins, maxs) = bvh.bounds();
+                let bb = parry3d::bounding_volume::Aabb::new(mins, maxs);
                 let corners = std::array::from_fn(|i| {
                     let pick =
                         |bit: usize, lo: f32, hi: f32| if i >> bit & 1 == 0 { lo } else { hi };
@@ -315,10 +328,10 @@ impl Scene {
                 });
                 let grow = 1e-4 * (bb.maxs - bb.mins).max_element().max(1.0);
                 let (lo, hi) = (bb.mins - Vector::splat(grow), bb.maxs + Vector::splat(grow));
-                Ok(Body { name: b.name.clone(), mesh, corners, lo, hi })
+                Ok(Body { name: b.name.clone(), bvh, corners, lo, hi })
             })
             .collect::<Result<_, RaycastError>>()?;
-        Ok(Scene { terrain, bodies })
+        Ok(Scene { terrain, terrain_z, bodies })
     }
 
     /// The terrain height under each point of `grid` centred at `base_xy` and turned by `yaw`
@@ -339,17 +352,16 @@ impl Scene {
         if !(base_xy.iter().all(|v| v.is_finite()) && yaw.is_finite()) {
             return Err(RaycastError::View { index: 0, reason: "non-finite base pose".into() });
         }
-        let bb = self.terrain.local_aabb();
-        let top = bb.maxs.z + 1.0;
-        let depth = top - bb.mins.z + 1.0;
+        let top = self.terrain_z.1 + 1.0;
+        let depth = top - self.terrain_z.0 + 1.0;
         let (s, c) = yaw.sin_cos();
         for i in 0..nx {
             let x = -grid.length / 2.0 + i as f64 * grid.resolution;
             for j in 0..ny {
                 let y = -grid.width / 2.0 + j as f64 * grid.resolution;
                 let (wx, wy) = (base_xy[0] + c * x - s * y, base_xy[1] + s * x + c * y);
-                let ray =
-                    Ray::new(Vector::new(wx as f32, wy as f32, top), Vector::new(0.0, 0.0, -1.0));
+                let o = Vector::new(wx as f32, wy as f32, top);
+                let ray = Ray::new(o, Vector::new(0.0, 0.0, -1.0));
                 out[i * ny + j] =
                     self.terrain.cast_local_ray(&ray, depth, true).map_or(f32::NAN, |t| top - t);
             }
@@ -514,8 +526,7 @@ impl Scene {
                     {
                         continue;
                     }
-                    let ray = Ray::new(c.origin, dl);
-                    if let Some(t) = body.mesh.cast_local_ray(&ray, best, false) {
+                    if let Some(t) = body.bvh.cast(c.origin, dl, best) {
                         best = best.min(t);
                     }
                 }
