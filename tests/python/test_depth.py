@@ -5,12 +5,17 @@ with the intrinsics) at 10 Hz of sim time, and rpl-depth-preprocess stacks front
 the run's recording.
 """
 
+import signal
+import subprocess
+import time
+
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from test_launch import launch
+from conftest import REPO, bin_dir
+from test_launch import _domains, launch
 
 
 @pytest.fixture(scope="module")
@@ -19,12 +24,16 @@ def depth_run(tmp_path_factory):
     code, summary, out = launch(run_dir, "--profile", "falcon_sim_depth", "--scenario", "falcon_stand",
                                 "--duration", "2")
     assert code == 0, out[-4000:]
+    return run_dir, summary, read(run_dir / "recording.mcap")
+
+
+def read(path):
     msgs = {}
-    with open(run_dir / "recording.mcap", "rb") as f:
+    with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, message, decoded in reader.iter_decoded_messages():
+        for _, channel, _, decoded in reader.iter_decoded_messages():
             msgs.setdefault(channel.topic, []).append(decoded)
-    return summary, msgs
+    return msgs
 
 
 def stamp(h):
@@ -32,7 +41,7 @@ def stamp(h):
 
 
 def test_the_sim_publishes_zed_like_depth_at_10_hz_of_sim_time(depth_run):
-    summary, msgs = depth_run
+    _, summary, msgs = depth_run
     for cam in ("front", "rear"):
         images = msgs[f"/{cam}/zed_node/depth/depth_registered"]
         infos = msgs[f"/{cam}/zed_node/depth/camera_info"]
@@ -53,7 +62,7 @@ def test_the_sim_publishes_zed_like_depth_at_10_hz_of_sim_time(depth_run):
 
 
 def test_preprocessing_stacks_front_and_rear_for_the_policy(depth_run):
-    _, msgs = depth_run
+    _, _, msgs = depth_run
     obs = msgs["/rpl/perception"]
     assert len(obs) >= 10
     o = obs[-1]
@@ -66,3 +75,47 @@ def test_preprocessing_stacks_front_and_rear_for_the_policy(depth_run):
     # Each observation pairs one front and one rear frame; the header is the newer capture.
     src = [s.sec + s.nanosec * 1e-9 for s in o.source_stamps]
     assert stamp(o.header) == pytest.approx(max(src)) and abs(src[0] - src[1]) < 0.11
+
+
+def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(depth_run, tmp_path):
+    """`rpl-mcap play` of the run's camera topics (what a ZED with the ROS 2 wrapper publishes)
+    into rpl-depth-driver: every frame comes out on /rpl/depth/<camera> with its capture stamp."""
+    run_dir, _, msgs = depth_run
+    net = ["--domain-id", str(next(_domains)), "--network", "loopback"]
+    rec_cfg = tmp_path / "relayed.yaml"
+    rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
+                       "    - {topic: /rpl/depth/front, type: sensor_msgs/msg/Image, qos: sensor}\n"
+                       "    - {topic: /rpl/depth/rear, type: sensor_msgs/msg/Image, qos: sensor}\n")
+    logs = {n: open(tmp_path / f"{n}.log", "w+") for n in ("recorder", "driver")}
+    procs = [
+        subprocess.Popen([str(bin_dir() / "rpl-record"), "--config", str(rec_cfg), "--output",
+                          str(tmp_path / "relayed.mcap"), *net], stdout=logs["recorder"], stderr=subprocess.STDOUT),
+        subprocess.Popen([str(bin_dir() / "rpl-depth-driver"), "--config",
+                          str(REPO / "config/depth/driver_front_rear.yaml"), *net],
+                         stdout=logs["driver"], stderr=subprocess.STDOUT),
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while ("recording" not in (tmp_path / "recorder.log").read_text()
+               or "depth driver running" not in (tmp_path / "driver.log").read_text()):
+            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "nodes did not start"
+            time.sleep(0.1)
+        time.sleep(1.0)  # the recorder's readers match the driver's writers
+        play = subprocess.run([str(bin_dir() / "rpl-mcap"), "play", str(run_dir / "recording.mcap"),
+                               "--topic", "/front/zed_node/depth/depth_registered",
+                               "--topic", "/rear/zed_node/depth/depth_registered", "--rate", "1",
+                               "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=120)
+        assert play.returncode == 0, play.stdout + play.stderr
+        time.sleep(1.0)  # the last frames reach the recorder
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(timeout=30)
+    relayed = read(tmp_path / "relayed.mcap")
+    for cam in ("front", "rear"):
+        sent = [stamp(i.header) for i in msgs[f"/{cam}/zed_node/depth/depth_registered"]]
+        got = [stamp(i.header) for i in relayed.get(f"/rpl/depth/{cam}", [])]
+        assert got == sent, (cam, len(got), len(sent))
+        last = relayed[f"/rpl/depth/{cam}"][-1]
+        assert bytes(last.data) == bytes(msgs[f"/{cam}/zed_node/depth/depth_registered"][-1].data)

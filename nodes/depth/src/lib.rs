@@ -11,8 +11,13 @@
 //!   large) drawn with per-terrain probabilities, masked columns on both sides filled with
 //!   values uniform in `[near, far]`.
 //!
-//! What it does not do: no DDS here (the `rpl-depth-preprocess` node wraps it), no rendering.
+//! - [`driver::DriverCore`]: the depth driver's checks and per-camera rate/latency statistics.
+//!
+//! What it does not do: no DDS here (the `rpl-depth-preprocess` and `rpl-depth-driver` nodes
+//! wrap it), no rendering, no ZED SDK (a real ZED runs the ZED ROS 2 wrapper; the driver takes
+//! its topics).
 
+pub mod driver;
 pub mod node;
 
 use rand::Rng;

@@ -1,0 +1,164 @@
+//! The depth driver's pure core: frames from a depth source (the ZED ROS 2 wrapper's topics, the
+//! sim, or `rpl-mcap play` of a recording, which all publish the same topics) checked and
+//! relayed per camera with capture stamps, with rate and latency statistics.
+//!
+//! A frame is forwarded when it is a well-formed 32FC1 image whose capture stamp is newer than
+//! the camera's last one; otherwise it is refused and counted (a stamp going backwards is a
+//! replayed or reordered frame, never forwarded twice).
+
+use rpl_msgs::sensor_msgs::Image;
+use rpl_runtime::config::{KeyError, Validate};
+use serde::Deserialize;
+
+/// One camera of the driver.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriverCamera {
+    /// Name (e.g. `front`).
+    pub name: String,
+    /// Where its frames come from (e.g. `/front/zed_node/depth/depth_registered`).
+    pub input: String,
+    /// Where they go (e.g. `/rpl/depth/front`).
+    pub output: String,
+}
+
+/// The `driver:` config.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriverConfig {
+    /// Cameras.
+    pub cameras: Vec<DriverCamera>,
+    /// Frames kept for the rate and latency statistics.
+    #[serde(default = "default_window")]
+    pub window: usize,
+}
+
+fn default_window() -> usize {
+    100
+}
+
+impl Validate for DriverConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.cameras.is_empty() {
+            return Err(KeyError::new("cameras", "at least one camera"));
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            if self.cameras[..i].iter().any(|o| o.name == c.name || o.output == c.output) {
+                return Err(KeyError::new(format!("cameras[{i}]"), "duplicate name or output"));
+            }
+        }
+        if self.window < 2 {
+            return Err(KeyError::new("window", "must be >= 2"));
+        }
+        Ok(())
+    }
+}
+
+/// Statistics of one camera.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CameraStats {
+    /// Frames forwarded.
+    pub frames: u64,
+    /// Frames refused (malformed or not newer than the last).
+    pub rejected: u64,
+    /// Frame rate over the window, from capture stamps (Hz).
+    pub rate_hz: f64,
+    /// Median latency over the window: arrival time minus capture stamp (s).
+    pub latency_p50: f64,
+    /// Largest latency over the window (s).
+    pub latency_max: f64,
+}
+
+struct Camera {
+    last_stamp: Option<f64>,
+    stamps: Vec<f64>,
+    latencies: Vec<f64>,
+    next: usize,
+    stats: CameraStats,
+    scratch: Vec<f64>,
+}
+
+/// The driver core.
+pub struct DriverCore {
+    cfg: DriverConfig,
+    cams: Vec<Camera>,
+}
+
+fn secs(img: &Image) -> f64 {
+    f64::from(img.header.stamp.sec) + f64::from(img.header.stamp.nanosec) * 1e-9
+}
+
+impl DriverCore {
+    /// A core for `cfg` (buffers sized once).
+    pub fn new(cfg: DriverConfig) -> DriverCore {
+        let w = cfg.window;
+        let cams = cfg
+            .cameras
+            .iter()
+            .map(|_| Camera {
+                last_stamp: None,
+                stamps: Vec::with_capacity(w),
+                latencies: Vec::with_capacity(w),
+                next: 0,
+                stats: CameraStats::default(),
+                scratch: Vec::with_capacity(w),
+            })
+            .collect();
+        DriverCore { cfg, cams }
+    }
+
+    /// The config.
+    pub fn config(&self) -> &DriverConfig {
+        &self.cfg
+    }
+
+    /// Camera `i`'s statistics.
+    pub fn stats(&self, i: usize) -> CameraStats {
+        self.cams[i].stats
+    }
+
+    /// A frame of camera `i` arriving at `now` (s, the same clock as the stamps): true when it
+    /// is to be forwarded.
+    pub fn on_frame(&mut self, i: usize, img: &Image, now: f64) -> bool {
+        let Some(c) = self.cams.get_mut(i) else { return false };
+        let (w, h) = (img.width as usize, img.height as usize);
+        let stamp = secs(img);
+        let ok = img.encoding == "32FC1"
+            && img.is_bigendian == 0
+            && w > 0
+            && h > 0
+            && img.step as usize == w * 4
+            && img.data.len() == w * h * 4
+            && stamp.is_finite()
+            && c.last_stamp.is_none_or(|l| stamp > l);
+        if !ok {
+            c.stats.rejected += 1;
+            return false;
+        }
+        c.last_stamp = Some(stamp);
+        let window = self.cfg.window;
+        if c.stamps.len() < window {
+            c.stamps.push(stamp);
+            c.latencies.push(now - stamp);
+        } else {
+            c.stamps[c.next] = stamp;
+            c.latencies[c.next] = now - stamp;
+        }
+        c.next = (c.next + 1) % window;
+        c.stats.frames += 1;
+        let n = c.stamps.len();
+        if n >= 2 {
+            let (lo, hi) = c
+                .stamps
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(*s), b.max(*s)));
+            c.stats.rate_hz = if hi > lo { (n - 1) as f64 / (hi - lo) } else { 0.0 };
+        }
+        c.scratch.clear();
+        c.scratch.extend_from_slice(&c.latencies);
+        c.scratch.sort_by(f64::total_cmp);
+        c.stats.latency_p50 = c.scratch[c.scratch.len() / 2];
+        c.stats.latency_max = c.scratch[c.scratch.len() - 1];
+        true
+    }
+}

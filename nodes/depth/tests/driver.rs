@@ -1,0 +1,71 @@
+//! The depth driver's core: well-formed newer frames relayed, everything else refused and
+//! counted; rate and latency from capture stamps and arrival times.
+
+use rpl_depth::driver::{DriverCamera, DriverConfig, DriverCore};
+use rpl_msgs::{builtin_interfaces::Time, sensor_msgs::Image, std_msgs::Header};
+use rpl_runtime::config::Validate;
+
+fn frame(t: f64) -> Image {
+    let (w, h) = (4u32, 2u32);
+    Image {
+        header: Header::new(Time::from_secs_f64(t), "front_left_camera_optical_frame"),
+        height: h,
+        width: w,
+        encoding: "32FC1".into(),
+        is_bigendian: 0,
+        step: w * 4,
+        data: vec![0; (w * h * 4) as usize],
+    }
+}
+
+fn core(window: usize) -> DriverCore {
+    let cam = |n: &str| DriverCamera {
+        name: n.into(),
+        input: format!("/{n}/zed_node/depth/depth_registered"),
+        output: format!("/rpl/depth/{n}"),
+    };
+    let cfg = DriverConfig { cameras: vec![cam("front"), cam("rear")], window };
+    cfg.validate().expect("valid");
+    DriverCore::new(cfg)
+}
+
+#[test]
+fn rate_and_latency_follow_the_stamps_and_arrivals() {
+    let mut c = core(10);
+    // 15 Hz capture, each frame arriving 30 ms after capture, one late by 100 ms.
+    for k in 0..30 {
+        let t = k as f64 / 15.0;
+        let late = if k == 25 { 0.1 } else { 0.03 };
+        assert!(c.on_frame(0, &frame(t), t + late));
+    }
+    let s = c.stats(0);
+    assert_eq!((s.frames, s.rejected), (30, 0));
+    assert!((s.rate_hz - 15.0).abs() < 1e-6, "{}", s.rate_hz);
+    assert!((s.latency_p50 - 0.03).abs() < 1e-6 && (s.latency_max - 0.1).abs() < 1e-6, "{s:?}");
+    assert_eq!(c.stats(1).frames, 0, "cameras are separate");
+}
+
+#[test]
+fn malformed_replayed_or_unknown_frames_are_refused_and_counted() {
+    let mut c = core(10);
+    assert!(c.on_frame(0, &frame(1.0), 1.0));
+    assert!(!c.on_frame(0, &frame(1.0), 1.1), "the same stamp again");
+    assert!(!c.on_frame(0, &frame(0.5), 1.1), "an older stamp");
+    let mut bad = frame(2.0);
+    bad.encoding = "16UC1".into();
+    assert!(!c.on_frame(0, &bad, 2.0));
+    let mut short = frame(2.0);
+    short.data.pop();
+    assert!(!c.on_frame(0, &short, 2.0));
+    let mut step = frame(2.0);
+    step.step = 12;
+    assert!(!c.on_frame(0, &step, 2.0));
+    assert!(!c.on_frame(5, &frame(2.0), 2.0), "no such camera");
+    assert_eq!(c.stats(0).rejected, 5);
+    assert!(c.on_frame(0, &frame(2.0), 2.0));
+    let dup = DriverConfig {
+        cameras: vec![c.config().cameras[0].clone(), c.config().cameras[0].clone()],
+        window: 10,
+    };
+    assert_eq!(dup.validate().map_err(|e| e.key), Err("cameras[1]".to_string()));
+}
