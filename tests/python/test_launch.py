@@ -282,19 +282,21 @@ def test_bad_options_are_named(tmp_root):
     assert "timestep" in summary["failure_log"], summary["failure_log"]
 
 
-def test_robot_profile_ends_through_damping(tmp_root):
-    """The robot graph (policy + bridge, wall clock, no sim node of its own) against the sim
-    standing in for the G1: a user's Ctrl-C ends the run through bridge damping, not by cutting
-    the LowCmd stream."""
+@pytest.mark.parametrize("profile, nodes", [("falcon_robot", ["recorder", "policy", "bridge"]),
+                                           ("falcon_robot_remote", ["recorder", "teleop", "policy", "bridge"])])
+def test_robot_profile_ends_through_damping(tmp_root, profile, nodes):
+    """The robot graphs (policy + bridge, wall clock, no sim node of its own; with the remote's
+    teleop or without a command source) against the sim standing in for the G1: a user's Ctrl-C
+    ends the run through bridge damping, not by cutting the LowCmd stream."""
     domain = next(_domains)
     net = ["--network", "loopback", "--domain-id", str(domain)]
     robot = subprocess.Popen([str(bin_dir() / "rpl-sim"), "--config", str(REPO / "config/sim/falcon_g1_29dof.yaml"),
                               *net, "--set", "sim.mode=realtime"], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
-    run_dir = tmp_root / "robot"
-    log = open(tmp_root / "robot.stderr", "w+")
+    run_dir = tmp_root / profile
+    log = open(tmp_root / f"{profile}.stderr", "w+")
     cmd = [str(bin_dir() / "rpl-launch"), "--run-dir", str(run_dir), "--bin-dir", str(bin_dir()),
-           "--profile", "falcon_robot", *net]
+           "--profile", profile, *net]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
     try:
         end = time.monotonic() + 60
@@ -318,7 +320,7 @@ def test_robot_profile_ends_through_damping(tmp_root):
     assert summary["safe_state"] == "bridge damping (damp requested: rpl-launch: stopped by the user)"
     assert summary["control_steps"] > 20, "the policy ran on the robot's state"
     assert summary["rows"] > 20 and summary["dropped"]["monitor_lowstate_gaps"] < 5
-    assert [n["name"] for n in summary["nodes"]] == ["recorder", "policy", "bridge"], "no scenario, no sim"
+    assert [n["name"] for n in summary["nodes"]] == nodes, "no scenario, no sim"
     assert summary["recording"] == "recording.mcap"
 
 

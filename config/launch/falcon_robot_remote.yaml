@@ -1,0 +1,40 @@
+# falcon_robot driven from the G1's own wireless remote: rpl-teleop (config/teleop/g1_remote.yaml)
+# publishes /rpl/cmd/locomotion from the remote in /rpl/state: x enables teleop, y toggles walk
+# and stance, the left stick walks, the right stick turns, up/down change the base height.
+# rpl-launch needs --network (the interface facing the G1, e.g. eth0).
+#
+# The bridge starts in zero torque and moves only on request: wireless remote start = ramp to the
+# default pose and hold, A = follow the policy, select = damping, L2 + B = emergency stop (or the
+# same requests on /rpl/bridge/request). See README "On the robot" for the G1's preparation.
+launch:
+  name: falcon_robot_remote
+  policy: falcon_g1_29dof
+  target: robot
+  monitor:
+    physics_dt: 0.002      # LowState arrives at 500 Hz
+    decimation: 10         # a trajectory row every 10 LowState ticks
+    first_tick: 0
+    joints: 29
+    format: falcon
+    targets: [/rpl/action/lower, /rpl/action/upper]
+  nodes:
+    - name: recorder
+      bin: rpl-record
+      config: ../recorder/robot.yaml
+      health: /rpl/recorder
+      role: recorder
+      args: [--output, "{run_dir}/recording.mcap"]
+      nice: 10            # yields the CPU to the control path under load
+    - name: teleop
+      bin: rpl-teleop
+      config: ../teleop/g1_remote.yaml
+      health: /rpl/teleop
+    - name: policy
+      bin: rpl-policy
+      config: ../policies/falcon_g1_29dof.yaml
+      health: /rpl/falcon_g1_29dof
+    - name: bridge
+      bin: rpl-bridge
+      config: ../bridge/g1_29dof.yaml
+      health: /rpl/bridge
+      role: bridge
