@@ -259,3 +259,52 @@ impl Teleop {
         }
     }
 }
+
+/// A keyboard (or any text stream) as a remote, for the sim: `w`/`s` push the left stick up or
+/// down a quarter, `a`/`d` left or right, `q`/`e` the right stick left or right (turn), space
+/// centres both sticks; `x` presses the enable button, `y` the walk button, `+`/`-` the
+/// base-height buttons (each a press on the next reading). Other characters are ignored.
+#[derive(Debug, Clone)]
+pub struct Keyboard {
+    sticks: [f32; 3],
+    pending: u16,
+    bits: [u16; 4],
+}
+
+impl Keyboard {
+    /// A keyboard pressing the buttons of `cfg`.
+    pub fn new(cfg: &TeleopConfig) -> Keyboard {
+        let b = &cfg.buttons;
+        let bits =
+            [&b.enable, &b.walk, &b.height_up, &b.height_down].map(|n| button(n).unwrap_or(0));
+        Keyboard { sticks: [0.0; 3], pending: 0, bits }
+    }
+
+    /// A key.
+    pub fn key(&mut self, c: char) {
+        let nudge = |v: &mut f32, d: f32| *v = (*v + d).clamp(-1.0, 1.0);
+        let [lx, ly, rx] = &mut self.sticks;
+        match c.to_ascii_lowercase() {
+            'w' => nudge(ly, 0.25),
+            's' => nudge(ly, -0.25),
+            'a' => nudge(lx, -0.25),
+            'd' => nudge(lx, 0.25),
+            'q' => nudge(rx, -0.25),
+            'e' => nudge(rx, 0.25),
+            ' ' => self.sticks = [0.0; 3],
+            'x' => self.pending |= self.bits[0],
+            'y' => self.pending |= self.bits[1],
+            '+' => self.pending |= self.bits[2],
+            '-' => self.pending |= self.bits[3],
+            _ => {}
+        }
+    }
+
+    /// The remote reading now: the sticks, and the buttons pressed since the last reading
+    /// (released at the next one, so each key is one press).
+    pub fn remote(&mut self) -> WirelessRemote {
+        let [lx, ly, rx] = self.sticks;
+        let buttons = std::mem::take(&mut self.pending);
+        WirelessRemote { buttons, lx, ly, rx, ry: 0.0 }
+    }
+}

@@ -169,3 +169,38 @@ fn the_shipped_remote_config_is_valid() {
     let cfg: TeleopConfig = serde_yaml_ng::from_value(v["teleop"].clone()).expect("teleop section");
     cfg.validate().expect("valid");
 }
+
+#[test]
+fn the_keyboard_presses_buttons_once_and_moves_sticks_in_quarters() {
+    let cfg: TeleopConfig = config::from_str(CONFIG, Origin("t".into()), &[]).expect("config");
+    let mut k = rpl_teleop::Keyboard::new(&cfg);
+    let mut t = Teleop::new(cfg);
+    for c in "xywww".chars() {
+        k.key(c);
+    }
+    let r = k.remote();
+    assert_eq!(r.buttons, X | Y);
+    assert_eq!(r.ly, 0.75);
+    assert_eq!(k.remote().buttons, 0, "each key is one press");
+    t.on_remote(&r, 0.0);
+    let (c, _) = {
+        let mut now = 0.0;
+        let mut c = t.command(now);
+        for _ in 0..300 {
+            now += 0.01;
+            t.on_remote(&k.remote(), now);
+            c = t.command(now);
+        }
+        (c, now)
+    };
+    assert_eq!(c.mode, LocomotionCommand::MODE_WALK);
+    assert!((c.vx - 0.8 * (0.75 - 0.1) / 0.9).abs() < 1e-5, "{}", c.vx);
+    for c in "wwwwwa ".chars() {
+        k.key(c);
+    }
+    assert_eq!(k.remote().ly, 0.0, "space centres the sticks");
+    for _ in 0..8 {
+        k.key('d');
+    }
+    assert_eq!(k.remote().lx, 1.0, "clamped at full deflection");
+}

@@ -1,6 +1,8 @@
 //! `rpl-teleop`: the G1's wireless remote (from `/rpl/state`, which the PD bridge decodes from
-//! `rt/lowstate`) shaped into `/rpl/cmd/locomotion` at `rate_hz` of state time. Config:
-//! `runtime:`, `teleop:` (see `rpl_teleop::TeleopConfig`) and `node:` (topics, rate).
+//! `rt/lowstate`) shaped into `/rpl/cmd/locomotion` at `rate_hz` of state time. With
+//! `--keyboard` the keys on stdin stand in for the remote (`rpl_teleop::Keyboard`: w/s/a/d,
+//! q/e, space, x enable, y walk, +/-); stdin closing is a stalled input. Config: `runtime:`,
+//! `teleop:` (see `rpl_teleop::TeleopConfig`) and `node:` (topics, rate).
 
 use anyhow::bail;
 use clap::Parser;
@@ -12,12 +14,15 @@ use rpl_runtime::{
     CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
     config::{KeyError, Validate},
 };
-use rpl_teleop::{Teleop, TeleopConfig};
+use rpl_teleop::{Keyboard, Teleop, TeleopConfig};
 use serde::Deserialize;
 
 #[derive(Parser)]
 #[command(name = "rpl-teleop", version, about = "operator input -> locomotion command")]
 struct Args {
+    /// Read keys from stdin instead of the robot's remote (for the sim).
+    #[arg(long)]
+    keyboard: bool,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -78,11 +83,30 @@ fn main() -> anyhow::Result<()> {
     let mut waiter = node.waiter()?;
     waiter.register(&mut state)?;
     let period = 1.0 / file.node.rate_hz;
+    // Keys arrive from a reader thread (stdin blocks); None when stdin is closed.
+    let keys = args.keyboard.then(|| {
+        let (tx, rx) = std::sync::mpsc::channel::<char>();
+        std::thread::spawn(move || {
+            use std::io::Read;
+            for b in std::io::stdin().lock().bytes() {
+                let Ok(b) = b else { break };
+                if tx.send(char::from(b)).is_err() {
+                    break;
+                }
+            }
+        });
+        rx
+    });
+    let mut keyboard = Keyboard::new(&file.teleop);
+    let mut keyboard_open = true;
     let mut core = Teleop::new(file.teleop);
     let mut next: Option<f64> = None;
     // The last state's time and when it came: without new states, time goes on from it.
     let mut last_state: Option<(f64, std::time::Instant)> = None;
-    tracing::info!("teleop running (wireless remote)");
+    tracing::info!(
+        source = if args.keyboard { "keyboard" } else { "wireless remote" },
+        "teleop running"
+    );
     loop {
         let c = core.counts();
         let counters = [
@@ -96,10 +120,26 @@ fn main() -> anyhow::Result<()> {
         {
             break;
         }
+        if let Some(rx) = &keys {
+            loop {
+                match rx.try_recv() {
+                    Ok(c) => keyboard.key(c),
+                    Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                    Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                        keyboard_open = false;
+                        break;
+                    }
+                }
+            }
+        }
         let mut latest = None;
         while let Some((s, _)) = state.take() {
             let t = s.header.stamp.as_secs_f64();
-            core.on_remote(&s.remote, t);
+            if keys.is_none() {
+                core.on_remote(&s.remote, t);
+            } else if keyboard_open {
+                core.on_remote(&keyboard.remote(), t);
+            }
             latest = Some(t);
         }
         // Commands follow state time; without new states (the bridge or the remote gone) time
