@@ -63,8 +63,28 @@ pub struct NodeTime {
     pub micros: f64,
 }
 
-fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
+pub(crate) fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
     PolicyError::Model(format!("{path}: {e}"))
+}
+
+/// The fixed shape of model input `name` of `path`: its `declared` concrete shape, else the
+/// policy's (in `shapes`); both present and different, or neither, is an error naming the input.
+pub(crate) fn input_shape(
+    path: &str,
+    name: &str,
+    declared: Option<Vec<usize>>,
+    shapes: &[(&str, &[usize])],
+) -> Result<Vec<usize>, PolicyError> {
+    let wanted = shapes.iter().find(|(n, _)| *n == name).map(|(_, s)| s.to_vec());
+    match (declared, wanted) {
+        (Some(d), Some(w)) if d != w => Err(model_err(
+            path,
+            format!("input `{name}` has shape {d:?}, the policy expects {w:?}"),
+        )),
+        (Some(d), _) => Ok(d),
+        (None, Some(w)) => Ok(w),
+        (None, None) => Err(model_err(path, format!("input `{name}` has no fixed shape"))),
+    }
 }
 
 impl Engine {
@@ -117,21 +137,7 @@ impl TractPlan {
                 return Err(PolicyError::Model(format!("{p}: input `{name}` is {dt:?}, not f32")));
             }
             let declared = fact.shape.as_concrete_finite().ok().flatten().map(|s| s.to_vec());
-            let wanted = shapes.iter().find(|(n, _)| *n == name).map(|(_, s)| s.to_vec());
-            let shape = match (declared, wanted) {
-                (Some(d), Some(w)) if d != w => {
-                    return Err(PolicyError::Model(format!(
-                        "{p}: input `{name}` has shape {d:?}, the policy expects {w:?}"
-                    )));
-                }
-                (Some(d), _) => d,
-                (None, Some(w)) => w,
-                (None, None) => {
-                    return Err(PolicyError::Model(format!(
-                        "{p}: input `{name}` has no fixed shape"
-                    )));
-                }
-            };
+            let shape = input_shape(&p, &name, declared, shapes)?;
             model
                 .set_input_fact(ix, InferenceFact::dt_shape(f32::datum_type(), shape.clone()))
                 .map_err(|e| model_err(&p, e))?;

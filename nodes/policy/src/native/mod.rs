@@ -25,7 +25,10 @@ use tract_onnx::{
     prelude::*,
 };
 
-use crate::{PolicyError, engine::NodeTime};
+use crate::{
+    PolicyError,
+    engine::{NodeTime, input_shape, model_err},
+};
 
 /// A planned model.
 pub struct NativeEngine {
@@ -1069,10 +1072,6 @@ fn broadcast_reduce_table(shape: &[usize], kept: &[usize]) -> Vec<u32> {
         .collect()
 }
 
-fn model_err(path: &str, e: impl std::fmt::Display) -> PolicyError {
-    PolicyError::Model(format!("{path}: {e}"))
-}
-
 impl NativeEngine {
     /// Loads and plans `path` with every input fixed to its declared shape (or the one in
     /// `shapes`, by name, for inputs without a concrete declared shape).
@@ -1134,20 +1133,7 @@ impl NativeEngine {
                     })
                     .collect()
             });
-            let wanted = shapes.iter().find(|(n, _)| *n == name).map(|(_, s)| s.to_vec());
-            let shape = match (declared, wanted) {
-                (Some(d), Some(w)) if d != w => {
-                    return Err(model_err(
-                        &p,
-                        format!("input `{name}` has shape {d:?}, the policy expects {w:?}"),
-                    ));
-                }
-                (Some(d), _) => d,
-                (None, Some(w)) => w,
-                (None, None) => {
-                    return Err(model_err(&p, format!("input `{name}` has no fixed shape")));
-                }
-            };
+            let shape = input_shape(&p, &name, declared, shapes)?;
             let slot = planner.new_slot(shape.iter().product());
             planner.vals.insert(name.clone(), Val::Slot { slot, shape: shape.clone() });
             inputs.push((name, shape));
