@@ -179,33 +179,6 @@ struct Body {
     bvh: bvh::Bvh,
     /// Local bounding box corners.
     corners: [Vector; 8],
-    /// Local bounding box, grown a little so the pre-test never rejects a ray parry would hit.
-    lo: Vector,
-    hi: Vector,
-}
-
-/// Whether the ray `o + t d` can meet the box `[lo, hi]` for some `t` in `[0, max]` (slabs;
-/// conservative: a degenerate axis only rejects when the origin is outside that slab).
-#[inline(always)]
-fn may_hit_box(o: Vector, d: Vector, lo: Vector, hi: Vector, max: f32) -> bool {
-    let (mut t0, mut t1) = (0.0f32, max);
-    for ((o, d), (lo, hi)) in [(o.x, d.x), (o.y, d.y), (o.z, d.z)].into_iter().zip([
-        (lo.x, hi.x),
-        (lo.y, hi.y),
-        (lo.z, hi.z),
-    ]) {
-        if d == 0.0 {
-            if o < lo || o > hi {
-                return false;
-            }
-            continue;
-        }
-        let inv = 1.0 / d;
-        let (a, b) = ((lo - o) * inv, (hi - o) * inv);
-        t0 = t0.max(a.min(b));
-        t1 = t1.min(a.max(b));
-    }
-    t0 <= t1
 }
 
 /// How [`Scene::render_views`] picks the bodies a ray is tested against. Both give the same
@@ -315,20 +288,13 @@ impl Scene {
             .map(|b| {
                 check_mesh(&format!("body `{}`", b.name), &b.vertices, &b.faces)?;
                 let bvh = bvh::Bvh::new(&b.vertices, &b.faces);
-                let (mins, maxs) = bvh.bounds();
-                let bb = parry3d::bounding_volume::Aabb::new(mins, maxs);
+                let (lo, hi) = bvh.bounds();
                 let corners = std::array::from_fn(|i| {
                     let pick =
                         |bit: usize, lo: f32, hi: f32| if i >> bit & 1 == 0 { lo } else { hi };
-                    Vector::new(
-                        pick(0, bb.mins.x, bb.maxs.x),
-                        pick(1, bb.mins.y, bb.maxs.y),
-                        pick(2, bb.mins.z, bb.maxs.z),
-                    )
+                    Vector::new(pick(0, lo.x, hi.x), pick(1, lo.y, hi.y), pick(2, lo.z, hi.z))
                 });
-                let grow = 1e-4 * (bb.maxs - bb.mins).max_element().max(1.0);
-                let (lo, hi) = (bb.mins - Vector::splat(grow), bb.maxs + Vector::splat(grow));
-                Ok(Body { name: b.name.clone(), bvh, corners, lo, hi })
+                Ok(Body { name: b.name.clone(), bvh, corners })
             })
             .collect::<Result<_, RaycastError>>()?;
         Ok(Scene { terrain, terrain_z, bodies })
@@ -519,14 +485,8 @@ impl Scene {
                     if u < c.rect[0] || u >= c.rect[1] || v < c.rect[2] || v >= c.rect[3] {
                         continue;
                     }
-                    let body = &self.bodies[c.body];
-                    let dl = c.rot * dc;
-                    if culling == Culling::Bounds
-                        && !may_hit_box(c.origin, dl, body.lo, body.hi, best)
-                    {
-                        continue;
-                    }
-                    if let Some(t) = body.bvh.cast(c.origin, dl, best) {
+                    // The hierarchy's first step is the slab test against the body's box.
+                    if let Some(t) = self.bodies[c.body].bvh.cast(c.origin, c.rot * dc, best) {
                         best = best.min(t);
                     }
                 }
