@@ -92,7 +92,16 @@ fn mount(i: usize) -> Isometry3<f64> {
 }
 
 /// The G1 standing on the course, settled for half a second with a PD hold.
-fn default_scene(args: &Args, n_env: usize, n_cam: usize) -> anyhow::Result<SceneFile> {
+/// The settled G1 on the course, once for every env and camera count.
+struct Robot {
+    terrain: rpl_terrain::Terrain,
+    meshes: Vec<rpl_raycast::BodyMesh>,
+    /// Body poses after settling (scene order).
+    standing: Vec<Isometry3<f64>>,
+    torso: usize,
+}
+
+fn settled_robot(args: &Args) -> anyhow::Result<Robot> {
     let path =
         args.config.clone().unwrap_or_else(|| repo().join("config/sim/falcon_g1_29dof.yaml"));
     let mut cfg: SimNodeConfig = config::load(&path, &[])?;
@@ -132,6 +141,12 @@ fn default_scene(args: &Args, n_env: usize, n_cam: usize) -> anyhow::Result<Scen
     let torso = meshes.iter().position(|m| m.name == "torso_link").context("no torso_link mesh")?;
     let mut standing = vec![Isometry3::identity(); ids.len()];
     world.body_poses(&ids, &mut standing);
+    Ok(Robot { terrain, meshes, standing, torso })
+}
+
+/// The robot placed `n_env` times along the course with `n_cam` cameras each.
+fn default_scene(robot: &Robot, n_env: usize, n_cam: usize) -> anyhow::Result<SceneFile> {
+    let Robot { terrain, meshes, standing, torso } = robot;
     let base = standing[0];
     let tmesh = terrain.mesh();
     let course_end = rpl_terrain::COURSE_END_X;
@@ -151,14 +166,14 @@ fn default_scene(args: &Args, n_env: usize, n_cam: usize) -> anyhow::Result<Scen
         );
         let env: Vec<Isometry3<f64>> = standing.iter().map(|p| place * p).collect();
         for c in 0..n_cam {
-            cam_poses.push(env[torso] * mount(c));
+            cam_poses.push(env[*torso] * mount(c));
         }
         body_poses.extend(env);
     }
     Ok(SceneFile {
         terrain_vertices: tmesh.vertices.iter().map(|v| v.map(|x| x as f32)).collect(),
         terrain_faces: tmesh.faces.clone(),
-        bodies: meshes,
+        bodies: meshes.clone(),
         n_env,
         n_cam,
         body_poses,
@@ -167,13 +182,14 @@ fn default_scene(args: &Args, n_env: usize, n_cam: usize) -> anyhow::Result<Scen
     })
 }
 
-/// (ms per frame with all threads, ms per frame on one thread, the depth images).
+/// (ms per frame with all threads, ms per frame on one thread, the depth images) of `s`'s views
+/// in `scene` (its meshes, built once).
 fn time_ours(
+    scene: &rpl_raycast::Scene,
     s: &SceneFile,
     frames: usize,
     culling: Culling,
 ) -> anyhow::Result<(f64, f64, Vec<f32>)> {
-    let scene = s.scene()?;
     let views = s.views();
     let mut out = vec![0.0f32; views.len() * s.camera.width * s.camera.height];
     scene.render_views(&views, &mut out, culling)?;
@@ -272,10 +288,11 @@ fn main() -> anyhow::Result<()> {
             if let Some(&c) = args.cams.iter().find(|&&c| c == 0 || c > 4) {
                 bail!("--cams {c}: 1 to 4 cameras per env");
             }
+            let robot = settled_robot(&args)?;
             let mut v = Vec::new();
             for &n in &args.envs {
                 for &c in &args.cams {
-                    v.push(default_scene(&args, n, c)?);
+                    v.push(default_scene(&robot, n, c)?);
                 }
             }
             v
@@ -286,7 +303,9 @@ fn main() -> anyhow::Result<()> {
         big.write(std::io::BufWriter::new(std::fs::File::create(path)?))?;
         println!("wrote {} ({} envs x {} cameras)", path.display(), big.n_env, big.n_cam);
     }
-    let first = &scenes[0];
+    let first = scenes.first().context("no scene")?;
+    // Every default scene has the same meshes (an external file is one scene): BVHs built once.
+    let scene = first.scene()?;
     let tri: usize = first.bodies.iter().map(|b| b.faces.len()).sum();
     println!(
         "Depth rendering, {}x{} per camera, {} bodies ({tri} triangles), terrain {} triangles, {} frames, {cores} cores:\n",
@@ -304,14 +323,14 @@ fn main() -> anyhow::Result<()> {
     for s in &scenes {
         let rays = (s.n_env * s.n_cam * s.camera.width * s.camera.height) as f64;
         let mr = rays / 1e6;
-        let (all, one, ours) = time_ours(s, args.frames, Culling::Bounds)?;
+        let (all, one, ours) = time_ours(&scene, s, args.frames, Culling::Bounds)?;
         println!(
             "| {} | {} | {mr:.2} | rpl-raycast | {all:.1} | {:.2} | - |",
             s.n_env,
             s.n_cam,
             rays / one / 1e3
         );
-        let (all_n, one_n, every) = time_ours(s, args.frames.min(2), Culling::None)?;
+        let (all_n, one_n, every) = time_ours(&scene, s, args.frames.min(2), Culling::None)?;
         println!(
             "| {} | {} | {mr:.2} | rpl-raycast, no culling | {all_n:.1} | {:.2} | {:.4} % |",
             s.n_env,
