@@ -134,6 +134,8 @@ pub struct Frame<'a> {
     pub camera: usize,
     /// Capture time (sim s).
     pub stamp: f64,
+    /// The camera's model (after randomization): size and intrinsics for camera_info.
+    pub model: &'a CameraModel,
     /// Depth in metres with the ZED conventions, row-major.
     pub data: &'a [f32],
 }
@@ -312,7 +314,7 @@ impl DepthSim {
         }
         for (i, line) in self.lines.iter_mut().enumerate() {
             if let Some(stamp) = line.pop_due(t, &mut self.out) {
-                deliver(Frame { camera: i, stamp, data: &self.out });
+                deliver(Frame { camera: i, stamp, model: &self.models[i], data: &self.out });
             }
         }
         Ok(())

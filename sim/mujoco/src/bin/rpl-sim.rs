@@ -176,12 +176,10 @@ fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) {
     stats.publish_failures += ok.iter().filter(|o| !**o).count() as u64;
     if let Some(d) = io.depth.as_mut() {
         let DepthIo { sim: cams, images, infos, frames } = d;
-        let models: Vec<rpl_raycast::CameraModel> =
-            (0..frames.len()).map(|i| *cams.camera(i)).collect();
         let mut failed = 0;
         let r = cams.after_step(sim.world(), sim.world().time(), |f| {
             let stamp = Time::from_secs_f64(f.stamp);
-            let c = &models[f.camera];
+            let c = f.model;
             let img = Image {
                 header: Header::new(stamp, &frames[f.camera]),
                 height: c.height as u32,
