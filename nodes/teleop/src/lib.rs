@@ -57,6 +57,15 @@ pub struct TeleopConfig {
     pub buttons: Buttons,
 }
 
+impl Buttons {
+    /// The bits of enable, walk, height up, height down (0 for an unknown name, which
+    /// [`TeleopConfig::validate`] refuses).
+    pub fn bits(&self) -> [u16; 4] {
+        [&self.enable, &self.walk, &self.height_up, &self.height_down]
+            .map(|n| button(n).unwrap_or(0))
+    }
+}
+
 /// The bit of a button name.
 pub fn button(name: &str) -> Option<u16> {
     type R = WirelessRemote;
@@ -166,9 +175,7 @@ pub struct Teleop {
 impl Teleop {
     /// A core for a validated `cfg`, disabled, in stance.
     pub fn new(cfg: TeleopConfig) -> Teleop {
-        let b = &cfg.buttons;
-        let bits =
-            [&b.enable, &b.walk, &b.height_up, &b.height_down].map(|n| button(n).unwrap_or(0));
+        let bits = cfg.buttons.bits();
         Teleop {
             height: cfg.base_height[0],
             cfg,
@@ -274,9 +281,7 @@ pub struct Keyboard {
 impl Keyboard {
     /// A keyboard pressing the buttons of `cfg`.
     pub fn new(cfg: &TeleopConfig) -> Keyboard {
-        let b = &cfg.buttons;
-        let bits =
-            [&b.enable, &b.walk, &b.height_up, &b.height_down].map(|n| button(n).unwrap_or(0));
+        let bits = cfg.buttons.bits();
         Keyboard { sticks: [0.0; 3], pending: 0, bits }
     }
 
