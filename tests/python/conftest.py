@@ -1,9 +1,12 @@
 """Shared fixtures for the cross-language tests: where the Rust binaries and the .msg files are,
 and helpers to run them."""
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -56,3 +59,26 @@ def rpl_json_lines(*args: str, stdin: str = "") -> list:
 @pytest.fixture(scope="session")
 def rpl_types() -> list:
     return run_rpl("msg", "list").split()
+
+
+@contextlib.contextmanager
+def running(tmp_path, nodes, timeout=60):
+    """Starts each node of `nodes` ({name: (argv, ready text or None)}) with its output in
+    `<tmp_path>/<name>.log`, waits until every log shows its ready text (failing if a node exits
+    first or `timeout` passes), and stops them all with SIGTERM on leaving."""
+    procs = []
+    try:
+        for name, (argv, _) in nodes.items():
+            log = open(tmp_path / f"{name}.log", "w+")
+            procs.append(subprocess.Popen([str(a) for a in argv], stdout=log, stderr=subprocess.STDOUT))
+        deadline = time.monotonic() + timeout
+        while not all(ready is None or ready in (tmp_path / f"{name}.log").read_text()
+                      for name, (_, ready) in nodes.items()):
+            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "nodes did not start"
+            time.sleep(0.1)
+        yield procs
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(timeout=30)

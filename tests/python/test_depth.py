@@ -5,7 +5,6 @@ with the intrinsics) at 10 Hz of sim time, and rpl-depth-preprocess stacks front
 the run's recording.
 """
 
-import signal
 import subprocess
 import time
 
@@ -14,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from conftest import REPO, bin_dir
+from conftest import REPO, bin_dir, running
 from test_launch import _domains, launch
 
 
@@ -86,20 +85,12 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
     rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
                        "    - {topic: /rpl/depth/front, type: sensor_msgs/msg/Image, qos: sensor}\n"
                        "    - {topic: /rpl/depth/rear, type: sensor_msgs/msg/Image, qos: sensor}\n")
-    logs = {n: open(tmp_path / f"{n}.log", "w+") for n in ("recorder", "driver")}
-    procs = [
-        subprocess.Popen([str(bin_dir() / "rpl-record"), "--config", str(rec_cfg), "--output",
-                          str(tmp_path / "relayed.mcap"), *net], stdout=logs["recorder"], stderr=subprocess.STDOUT),
-        subprocess.Popen([str(bin_dir() / "rpl-depth-driver"), "--config",
-                          str(REPO / "config/depth/driver_front_rear.yaml"), *net],
-                         stdout=logs["driver"], stderr=subprocess.STDOUT),
-    ]
-    try:
-        deadline = time.monotonic() + 60
-        while ("recording" not in (tmp_path / "recorder.log").read_text()
-               or "depth driver running" not in (tmp_path / "driver.log").read_text()):
-            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "nodes did not start"
-            time.sleep(0.1)
+    with running(tmp_path, {
+        "recorder": ([bin_dir() / "rpl-record", "--config", rec_cfg, "--output", tmp_path / "relayed.mcap", *net],
+                     "recording"),
+        "driver": ([bin_dir() / "rpl-depth-driver", "--config", REPO / "config/depth/driver_front_rear.yaml", *net],
+                   "depth driver running"),
+    }):
         time.sleep(1.0)  # the recorder's readers match the driver's writers
         play = subprocess.run([str(bin_dir() / "rpl-mcap"), "play", str(run_dir / "recording.mcap"),
                                "--topic", "/front/zed_node/depth/depth_registered",
@@ -107,11 +98,6 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
                                "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=120)
         assert play.returncode == 0, play.stdout + play.stderr
         time.sleep(1.0)  # the last frames reach the recorder
-    finally:
-        for p in procs:
-            p.send_signal(signal.SIGTERM)
-        for p in procs:
-            p.wait(timeout=30)
     relayed = read(tmp_path / "relayed.mcap")
     for cam in ("front", "rear"):
         sent = [stamp(i.header) for i in msgs[f"/{cam}/zed_node/depth/depth_registered"]]

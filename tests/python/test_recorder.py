@@ -6,7 +6,6 @@ into a complete, indexed one.
 """
 
 import json
-import signal
 import subprocess
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import REPO, bin_dir
+from conftest import REPO, bin_dir, running
 from test_launch import _domains, kill_mid_run, launch, read_csv
 
 
@@ -153,20 +152,13 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
     rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
                        "    - {topic: /rpl/action/lower, type: rpl_msgs/msg/JointTargets}\n"
                        "    - {topic: /rpl/action/upper, type: rpl_msgs/msg/JointTargets}\n")
-    logs = {n: open(tmp_path / f"{n}.log", "w+") for n in ("recorder", "policy")}
-    procs = [
-        subprocess.Popen([str(bin_dir() / "rpl-record"), "--config", str(rec_cfg), "--output",
-                          str(tmp_path / "replayed.mcap"), *net], stdout=logs["recorder"], stderr=subprocess.STDOUT),
-        subprocess.Popen([str(bin_dir() / "rpl-policy"), "--config", str(REPO / "config/policies/falcon_g1_29dof.yaml"),
-                          *net, "--use-sim-time", "--set", "node.command_timing=stamped",
-                          "--set", "node.lockstep.wait_for_commands=true"],
-                         stdout=logs["policy"], stderr=subprocess.STDOUT),
-    ]
-    try:
-        deadline = time.monotonic() + 60
-        while "recording" not in (tmp_path / "recorder.log").read_text():
-            assert time.monotonic() < deadline and all(p.poll() is None for p in procs), "nodes did not start"
-            time.sleep(0.1)
+    with running(tmp_path, {
+        "recorder": ([bin_dir() / "rpl-record", "--config", rec_cfg, "--output", tmp_path / "replayed.mcap", *net],
+                     "recording"),
+        "policy": ([bin_dir() / "rpl-policy", "--config", REPO / "config/policies/falcon_g1_29dof.yaml", *net,
+                    "--use-sim-time", "--set", "node.command_timing=stamped",
+                    "--set", "node.lockstep.wait_for_commands=true"], None),
+    }):
         play = subprocess.run([str(bin_dir() / "rpl-mcap"), "play", str(run_dir / "recording.mcap"),
                                "--topic", "/rpl/state", "--topic", "/rpl/cmd/locomotion",
                                "--topic", "/rpl/cmd/upper_body", "--topic", "/clock",
@@ -176,11 +168,6 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
         assert play.returncode == 0, play.stdout + play.stderr
         assert "(0 failed)" in play.stdout, play.stdout
         time.sleep(0.5)  # the last targets reach the recorder
-    finally:
-        for p in procs:
-            p.send_signal(signal.SIGTERM)
-        for p in procs:
-            p.wait(timeout=30)
     replayed = _actions(tmp_path / "replayed.mcap")
     assert set(replayed) == set(recorded), (len(replayed), len(recorded))
     differ = [k for k in recorded if replayed[k] != recorded[k]]
