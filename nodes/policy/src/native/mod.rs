@@ -852,7 +852,8 @@ impl<'a> Planner<'a> {
                 let kept: Vec<usize> = (0..shape.len())
                     .map(|d| if axes.contains(&d) { 1 } else { shape[d] })
                     .collect();
-                let table = broadcast_reduce_table(&shape, &kept);
+                // Each input element's output index: `kept` broadcast over the input shape.
+                let table = broadcast_table(&kept, &shape);
                 let count: usize = axes.iter().map(|&d| shape[d]).product();
                 let out_shape = if keep {
                     kept.clone()
@@ -1054,20 +1055,6 @@ fn broadcast(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
                 (x, 1) => Some(x),
                 _ => None,
             }
-        })
-        .collect()
-}
-
-/// For each element of `shape`, its index in the reduced `kept` shape (1 on reduced axes).
-fn broadcast_reduce_table(shape: &[usize], kept: &[usize]) -> Vec<u32> {
-    let st = strides(shape);
-    let ks = strides(kept);
-    let total: usize = shape.iter().product();
-    (0..total)
-        .map(|i| {
-            (0..shape.len())
-                .map(|d| if kept[d] == 1 { 0 } else { (i / st[d] % shape[d]) * ks[d] })
-                .sum::<usize>() as u32
         })
         .collect()
 }
