@@ -279,9 +279,7 @@ impl Engine {
                 }
             }
             Backend::Native(n) => {
-                for (k, &ix) in self.input_map.iter().enumerate() {
-                    n.set_input(ix, inputs[k])?;
-                }
+                n.set_inputs(&self.input_map, inputs)?;
                 n.run();
                 for (k, &o) in self.output_map.iter().enumerate() {
                     copy(&self.path, &n.outputs()[o], n.output(o), &mut outputs[k], sizing)?;
@@ -304,9 +302,7 @@ impl Engine {
         match &mut self.backend {
             Backend::Tract(t) => t.profile(&self.path, &self.input_map, inputs, runs, detail),
             Backend::Native(n) => {
-                for (k, &ix) in self.input_map.iter().enumerate() {
-                    n.set_input(ix, inputs[k])?;
-                }
+                n.set_inputs(&self.input_map, inputs)?;
                 let mut rows = n.profile(runs);
                 if !detail {
                     rows.iter_mut().for_each(|r| r.detail.clear());

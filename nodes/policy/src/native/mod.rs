@@ -1196,6 +1196,14 @@ impl NativeEngine {
         Ok(())
     }
 
+    /// Writes `inputs`; `inputs[k]` is model input `map[k]`.
+    pub fn set_inputs(&mut self, map: &[usize], inputs: &[&[f32]]) -> Result<(), PolicyError> {
+        for (&ix, values) in map.iter().zip(inputs) {
+            self.set_input(ix, values)?;
+        }
+        Ok(())
+    }
+
     /// Runs every step.
     pub fn run(&mut self) {
         for step in &self.steps {
