@@ -1198,6 +1198,13 @@ impl NativeEngine {
 
     /// Writes `inputs`; `inputs[k]` is model input `map[k]`.
     pub fn set_inputs(&mut self, map: &[usize], inputs: &[&[f32]]) -> Result<(), PolicyError> {
+        if inputs.len() != map.len() {
+            return Err(PolicyError::BadInput(format!(
+                "{} inputs for {} bound model inputs",
+                inputs.len(),
+                map.len()
+            )));
+        }
         for (&ix, values) in map.iter().zip(inputs) {
             self.set_input(ix, values)?;
         }
