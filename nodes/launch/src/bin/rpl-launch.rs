@@ -616,18 +616,25 @@ fn run() -> anyhow::Result<ExitCode> {
             }
         }
     }
-    // Sim first (nothing moves any more), then bridge, policies, command source.
-    let order: Vec<usize> = (0..procs.len()).rev().collect();
+    // Sim first (nothing moves any more), then bridge, policies, command source; the recorder
+    // last, once what the others sent in their last moments has had time to reach it.
     let ends_before: Vec<Option<String>> =
         procs.iter_mut().map(|p| p.poll().map(describe)).collect();
-    let mut by_index: Vec<Option<&mut Proc>> = procs.iter_mut().map(Some).collect();
-    let ordered: Vec<&mut Proc> = order.iter().filter_map(|&i| by_index[i].take()).collect();
-    notes.extend(stop_all(ordered, Duration::from_secs(5)));
-    // Final heartbeats and rows still in flight.
-    let settle = Instant::now() + Duration::from_millis(300);
-    while Instant::now() < settle {
-        std::thread::sleep(Duration::from_millis(20));
-        w.drain(&mut io);
+    let recorder = |i: usize| commands[i].role == Role::Recorder;
+    for recorders in [false, true] {
+        let mut by_index: Vec<Option<&mut Proc>> = procs.iter_mut().map(Some).collect();
+        let ordered: Vec<&mut Proc> = (0..by_index.len())
+            .rev()
+            .filter(|&i| recorder(i) == recorders)
+            .filter_map(|i| by_index[i].take())
+            .collect();
+        notes.extend(stop_all(ordered, Duration::from_secs(5)));
+        // Rows, samples and final heartbeats still in flight.
+        let settle = Instant::now() + Duration::from_millis(300);
+        while Instant::now() < settle {
+            std::thread::sleep(Duration::from_millis(20));
+            w.drain(&mut io);
+        }
     }
     w.csv.flush()?;
     if let Some(e) = &w.csv_error {
