@@ -9,10 +9,19 @@
 //!   `input_timeout` or a non-finite stick is refused (counted) and the command eases to zero
 //!   velocity under the same acceleration limits, then stance.
 //!
-//! Sources so far: the G1's own wireless remote (decoded in `rpl_msgs::RobotState.remote` from
-//! `rt/lowstate`), so a user with only the robot can walk it. Not yet: a gamepad, a keyboard,
-//! the Apple Vision Pro (issue 9), upper-body retargeting. E-stop and damping stay with the PD
-//! bridge, which reads the same remote (L2+B, select).
+//! Sources: the G1's own wireless remote (decoded in `rpl_msgs::RobotState.remote` from
+//! `rt/lowstate`), so a user with only the robot can walk it; a keyboard ([`Keyboard`]) for the
+//! sim; the Apple Vision Pro ([`avp`]: gestures drive the locomotion, the wrists the arms through
+//! [`arms`] and [`ik`]; [`client`] is the gRPC connection). Each source has its own core;
+//! [`Mux`] picks the highest-priority enabled one, switching only when the command is at rest.
+//! E-stop: the headset's gesture and the keyboard's `!` ask the PD bridge for damping; the remote's
+//! own e-stop (L2+B) and damping (select) stay with the bridge, which reads the remote itself.
+//! Not yet: a gamepad.
+
+pub mod arms;
+pub mod avp;
+pub mod client;
+pub mod ik;
 
 use rpl_msgs::rpl_msgs::{LocomotionCommand, WirelessRemote};
 use rpl_runtime::config::{KeyError, Validate};
@@ -236,6 +245,27 @@ impl Teleop {
         self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
     }
 
+    /// A level-based reading at time `t` (s), as the headset gives it: `sticks` (forward, left,
+    /// turn left) in [-1, 1] through the same dead zone and scaling as the remote's, and whether
+    /// the operator has teleop enabled and is walking now.
+    pub fn on_levels(&mut self, sticks: [f32; 3], enabled: bool, walking: bool, t: f64) {
+        if !sticks.iter().all(|v| v.is_finite()) {
+            self.counts.refused += 1;
+            return;
+        }
+        self.counts.inputs += 1;
+        self.enabled = enabled;
+        self.walking = enabled && walking;
+        let [fx, fy, fw] = sticks.map(|v| self.shape(v));
+        let vx = if fx >= 0.0 { fx * self.cfg.vx_forward } else { fx * self.cfg.vx_backward };
+        self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
+    }
+
+    /// Whether the commanded velocity is zero (a source can take over without a jump).
+    pub fn at_rest(&self) -> bool {
+        self.v.iter().all(|v| *v == 0.0)
+    }
+
     /// The command at time `t` (s): the target velocity through the acceleration limits.
     pub fn command(&mut self, t: f64) -> LocomotionCommand {
         let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0)) as f32;
@@ -270,19 +300,26 @@ impl Teleop {
 /// A keyboard (or any text stream) as a remote, for the sim: `w`/`s` push the left stick up or
 /// down a quarter, `a`/`d` left or right, `q`/`e` the right stick left or right (turn), space
 /// centres both sticks; `x` presses the enable button, `y` the walk button, `+`/`-` the
-/// base-height buttons (each a press on the next reading). Other characters are ignored.
+/// base-height buttons (each a press on the next reading); `!` asks for an emergency stop
+/// ([`Keyboard::take_estop`]). Other characters are ignored.
 #[derive(Debug, Clone)]
 pub struct Keyboard {
     sticks: [f32; 3],
     pending: u16,
     bits: [u16; 4],
+    estop: bool,
 }
 
 impl Keyboard {
     /// A keyboard pressing the buttons of `cfg`.
     pub fn new(cfg: &TeleopConfig) -> Keyboard {
         let bits = cfg.buttons.bits();
-        Keyboard { sticks: [0.0; 3], pending: 0, bits }
+        Keyboard { sticks: [0.0; 3], pending: 0, bits, estop: false }
+    }
+
+    /// Takes an e-stop request (true once per `!`).
+    pub fn take_estop(&mut self) -> bool {
+        std::mem::take(&mut self.estop)
     }
 
     /// A key.
@@ -301,6 +338,7 @@ impl Keyboard {
             'y' => self.pending |= self.bits[1],
             '+' => self.pending |= self.bits[2],
             '-' => self.pending |= self.bits[3],
+            '!' => self.estop = true,
             _ => {}
         }
     }
@@ -311,5 +349,51 @@ impl Keyboard {
         let [lx, ly, rx] = self.sticks;
         let buttons = std::mem::take(&mut self.pending);
         WirelessRemote { buttons, lx, ly, rx, ry: 0.0 }
+    }
+}
+
+/// Sources at most in one relay.
+pub const MAX_SOURCES: usize = 4;
+
+/// Several sources, each with its own [`Teleop`] core, in priority order: the command comes
+/// from the first enabled source; control moves to another source only while the current one's
+/// command is at rest (zero velocity), so a hand-over never jumps the velocity.
+pub struct Mux {
+    cores: Vec<Teleop>,
+    current: usize,
+    out: [LocomotionCommand; MAX_SOURCES],
+}
+
+impl Mux {
+    /// Sources in priority order (at least one, at most [`MAX_SOURCES`]; more are ignored).
+    pub fn new(mut cores: Vec<Teleop>) -> Mux {
+        cores.truncate(MAX_SOURCES);
+        Mux { cores, current: 0, out: Default::default() }
+    }
+
+    /// Source `i`'s core.
+    pub fn core(&mut self, i: usize) -> &mut Teleop {
+        &mut self.cores[i]
+    }
+
+    /// The source in control.
+    pub fn current(&self) -> usize {
+        self.current
+    }
+
+    /// The command at `t` (s): every core advances (their limits run on), the one in control
+    /// speaks.
+    pub fn command(&mut self, t: f64) -> LocomotionCommand {
+        for (core, out) in self.cores.iter_mut().zip(&mut self.out) {
+            *out = core.command(t);
+        }
+        let wanted = self.cores.iter().position(Teleop::enabled);
+        if let Some(w) = wanted
+            && w != self.current
+            && self.cores[self.current].at_rest()
+        {
+            self.current = w;
+        }
+        self.out[self.current].clone()
     }
 }

@@ -398,6 +398,17 @@ impl World {
         self.motors.iter().map(|m| qpos[m.qpos]).collect()
     }
 
+    /// Places the joints at `q` (motor order; motors beyond `q` and the floating base stay) and
+    /// recomputes the kinematics without stepping: body poses for kinematic checks (e.g. the
+    /// teleop's arm IK against MuJoCo's own forward kinematics).
+    pub fn pose_joints(&mut self, q: &[f64]) {
+        let qpos = self.data.qpos_mut();
+        for (m, v) in self.motors.iter().zip(q) {
+            qpos[m.qpos] = *v;
+        }
+        self.data.forward();
+    }
+
     /// Full generalized position (for bit-exact comparisons).
     pub fn qpos(&self) -> &[f64] {
         self.data.qpos()
