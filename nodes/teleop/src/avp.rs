@@ -528,8 +528,8 @@ pub fn synthetic_hand(wrist: &Isometry3<f64>, shape: Shape, joints: usize) -> pb
             pts[5 * f + k] = Vector3::new(reach * (k as f64 + 1.0) / 5.0, y, 0.0);
         }
     }
-    for k in 1..=4 {
-        pts[k] = Vector3::new(0.02 * k as f64, 0.03 + 0.01 * k as f64, 0.0);
+    for (k, p) in pts.iter_mut().enumerate().take(5).skip(1) {
+        *p = Vector3::new(0.02 * k as f64, 0.03 + 0.01 * k as f64, 0.0);
     }
     if shape == Shape::Pinch {
         pts[THUMB_TIP] = pts[INDEX_TIP] + Vector3::new(0.0, 0.008, 0.0);
