@@ -48,7 +48,7 @@ rpl_setup_python() {
   local req="$RPL_ROOT/tests/python/requirements.txt"
   local stamp="$RPL_VENV/.rpl-requirements"
   local want
-  want="$(cat "$req"; echo "unitree-sdk2py-dimos==1.0.3 --no-deps")"
+  want="$(cat "$req"; echo "unitree-sdk2py-dimos==1.0.3 avp_stream==2.51 --no-deps")"
   if [ -x "$RPL_VENV/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     return 0
   fi
@@ -59,6 +59,9 @@ rpl_setup_python() {
   # Unitree's unitree_hg IDL types and CRC; its declared deps pin an old cyclonedds that does not
   # build on Python 3.11, and it needs nothing beyond cyclonedds, so install it alone.
   "$RPL_VENV/bin/pip" install -q --no-deps unitree-sdk2py-dimos==1.0.3
+  # avp_stream (VisionProTeleop's Python client, MIT): the fake headset uses its generated gRPC
+  # messages; its declared deps are the whole video/WebRTC stack, which the messages do not need.
+  "$RPL_VENV/bin/pip" install -q --no-deps avp_stream==2.51
   printf '%s' "$want" >"$stamp"
 }
 

@@ -209,7 +209,7 @@ impl Arms {
                     let target = self.target(side, delta);
                     let arm = &mut self.arms[side];
                     let mut q = arm.goal;
-                    if let Ok(r) = self.chains[side].solve(&target, &mut q, &self.opt) {
+                    if let Ok(r) = self.chains[side].solve(&target, &mut q, &arm.home, &self.opt) {
                         self.counts.solves += 1;
                         if r.pos_err > 0.01 || r.rot_err > 5f64.to_radians() {
                             self.counts.unreached += 1;

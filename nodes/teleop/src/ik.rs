@@ -1,14 +1,17 @@
 //! Inverse kinematics of a G1 arm from the robot's URDF: a 7-joint serial chain from a base link
-//! (the torso) to a tip link (the wrist), forward kinematics, and damped least squares with joint
-//! limits. No allocation per solve (fixed-size matrices); the result is always within the limits
-//! and finite: an unreachable target gives the nearest pose the iterations reach.
+//! (the torso) to a tip link (the wrist), forward kinematics, and a Levenberg-Marquardt solver
+//! with joint limits: damping grows with the error (Sugihara's error-damped least squares), so
+//! unreachable targets converge to the nearest pose instead of oscillating, and a small posture
+//! term pulls the arm's redundant degree of freedom toward a rest pose, so it does not drift
+//! from solve to solve. No allocation per solve (fixed-size matrices); the result is always
+//! within the limits and finite.
 //!
 //! Not here: collision avoidance between the arms and the body, the waist joints (the chain starts
 //! at the torso, which the locomotion policy moves).
 
 use std::path::Path;
 
-use nalgebra::{Isometry3, Matrix6, SMatrix, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, SMatrix, SVector, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use thiserror::Error;
 
 /// Joints in an arm chain (shoulder pitch, roll, yaw, elbow, wrist roll, pitch, yaw).
@@ -80,8 +83,10 @@ fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
 pub struct IkOptions {
     /// Iterations at most.
     pub max_iters: usize,
-    /// Damping (lambda) of the least squares.
+    /// Damping floor (lambda) of the least squares; the error adds to it.
     pub damping: f64,
+    /// Weight of the pull toward the rest pose (per rad^2).
+    pub posture: f64,
     /// Weight of the orientation error (m per rad).
     pub rot_weight: f64,
     /// Largest joint step per iteration (rad).
@@ -95,8 +100,9 @@ pub struct IkOptions {
 impl Default for IkOptions {
     fn default() -> IkOptions {
         IkOptions {
-            max_iters: 100,
-            damping: 0.02,
+            max_iters: 50,
+            damping: 1e-3,
+            posture: 1e-4,
             rot_weight: 0.3,
             max_step: 0.3,
             tol_pos: 1e-3,
@@ -216,11 +222,13 @@ impl Chain {
     }
 
     /// Solves for `target` (tip pose in the base frame) from the start `q` (updated in place,
-    /// kept within the limits). Damped least squares on position and weighted orientation error.
+    /// kept within the limits), the redundancy pulled toward `rest`. Minimizes the position error
+    /// and the weighted orientation error.
     pub fn solve(
         &self,
         target: &Isometry3<f64>,
         q: &mut [f64; ARM_DOF],
+        rest: &[f64; ARM_DOF],
         opt: &IkOptions,
     ) -> Result<IkResult, IkError> {
         let finite = target.translation.vector.iter().all(|v| v.is_finite())
@@ -233,6 +241,7 @@ impl Chain {
         }
         self.clamp(q);
         let lambda2 = opt.damping * opt.damping;
+        let rest = SVector::<f64, ARM_DOF>::from(*rest);
         let mut iters = 0;
         loop {
             let (tip, mut jac) = self.jacobian(q);
@@ -249,11 +258,14 @@ impl Chain {
             for mut row in jac.fixed_rows_mut::<3>(3).row_iter_mut() {
                 row *= opt.rot_weight;
             }
-            let jjt = jac * jac.transpose() + Matrix6::identity() * lambda2;
-            let Some(chol) = jjt.cholesky() else {
+            // (J^T J + (E + lambda^2 + mu) I) dq = J^T e + mu (rest - q), E = |e|^2 / 2.
+            let damp = 0.5 * e.norm_squared() + lambda2 + opt.posture;
+            let h = jac.transpose() * jac + SMatrix::<f64, ARM_DOF, ARM_DOF>::identity() * damp;
+            let g = jac.transpose() * e + (rest - SVector::from(*q)) * opt.posture;
+            let Some(chol) = h.cholesky() else {
                 return Ok(IkResult { pos_err: ep.norm(), rot_err: er.norm(), iters });
             };
-            let mut dq = jac.transpose() * chol.solve(&e);
+            let mut dq = chol.solve(&g);
             let n = dq.norm();
             if n > opt.max_step {
                 dq *= opt.max_step / n;

@@ -22,6 +22,7 @@ pub mod arms;
 pub mod avp;
 pub mod client;
 pub mod ik;
+pub mod relay;
 
 use rpl_msgs::rpl_msgs::{LocomotionCommand, WirelessRemote};
 use rpl_runtime::config::{KeyError, Validate};
@@ -261,6 +262,11 @@ impl Teleop {
         self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
     }
 
+    /// Whether this source is enabled and its input fresh at `t` (s): it may take control.
+    pub fn active(&self, t: f64) -> bool {
+        self.enabled && self.sticks.is_some_and(|(at, _)| t - at <= self.cfg.input_timeout)
+    }
+
     /// Whether the commanded velocity is zero (a source can take over without a jump).
     pub fn at_rest(&self) -> bool {
         self.v.iter().all(|v| *v == 0.0)
@@ -356,7 +362,7 @@ impl Keyboard {
 pub const MAX_SOURCES: usize = 4;
 
 /// Several sources, each with its own [`Teleop`] core, in priority order: the command comes
-/// from the first enabled source; control moves to another source only while the current one's
+/// from the first active source (enabled, input fresh); control moves to another source only while the current one's
 /// command is at rest (zero velocity), so a hand-over never jumps the velocity.
 pub struct Mux {
     cores: Vec<Teleop>,
@@ -387,7 +393,7 @@ impl Mux {
         for (core, out) in self.cores.iter_mut().zip(&mut self.out) {
             *out = core.command(t);
         }
-        let wanted = self.cores.iter().position(Teleop::enabled);
+        let wanted = self.cores.iter().position(|c| c.active(t));
         if let Some(w) = wanted
             && w != self.current
             && self.cores[self.current].at_rest()

@@ -27,7 +27,7 @@ fn reachable_targets_are_reached_within_1cm_5deg() {
             let target = c.fk(&truth);
             let mut q = truth.map(|v| v + rng.random_range(-0.3..0.3));
             c.clamp(&mut q);
-            let r = c.solve(&target, &mut q, &IkOptions::default()).expect("solve");
+            let r = c.solve(&target, &mut q, &truth, &IkOptions::default()).expect("solve");
             let reached = c.fk(&q);
             let dp = (reached.translation.vector - target.translation.vector).norm();
             let dr = reached.rotation.angle_to(&target.rotation);
@@ -47,7 +47,7 @@ fn unreachable_targets_give_the_nearest_pose_within_limits() {
     let mut q = [0.0; ARM_DOF];
     // 2 m in front of the chest: the arm stretches toward it.
     let far = Isometry3::from_parts(Translation3::new(2.0, 0.2, 0.0), UnitQuaternion::identity());
-    let r = c.solve(&far, &mut q, &IkOptions::default()).expect("solve");
+    let r = c.solve(&far, &mut q, &[0.0; ARM_DOF], &IkOptions::default()).expect("solve");
     assert!(q.iter().all(|v| v.is_finite()));
     for ((lo, hi), v) in c.limits().iter().zip(q) {
         assert!(*lo <= v && v <= *hi);
@@ -68,7 +68,7 @@ fn unreachable_targets_give_the_nearest_pose_within_limits() {
     assert!(cost(r.pos_err, r.rot_err) <= best + 0.01, "{r:?} vs sampled best {best}");
     // A start with NaN joints is reset, not propagated.
     let mut q = [f64::NAN; ARM_DOF];
-    c.solve(&far, &mut q, &IkOptions::default()).expect("solve");
+    c.solve(&far, &mut q, &[0.0; ARM_DOF], &IkOptions::default()).expect("solve");
     assert!(q.iter().all(|v| v.is_finite()));
 }
 
@@ -80,7 +80,10 @@ fn non_finite_targets_are_refused() {
         Translation3::from(Vector3::new(f64::NAN, 0.0, 0.0)),
         UnitQuaternion::identity(),
     );
-    assert!(matches!(c.solve(&bad, &mut q, &IkOptions::default()), Err(IkError::NonFinite)));
+    assert!(matches!(
+        c.solve(&bad, &mut q, &[0.0; ARM_DOF], &IkOptions::default()),
+        Err(IkError::NonFinite)
+    ));
     assert_eq!(q, [0.0; ARM_DOF], "a refused target leaves the joints alone");
 }
 

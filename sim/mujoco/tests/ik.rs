@@ -76,7 +76,9 @@ fn ik_solutions_reach_a_moving_target_in_mujoco() {
                 *t = (*t + rng.random_range(-0.05f64..0.05)).clamp(lo, hi);
             }
             let target = f.chains[side].fk(&truth);
-            f.chains[side].solve(&target, &mut q, &IkOptions::default()).expect("solve");
+            f.chains[side]
+                .solve(&target, &mut q, &[0.0; ARM_DOF], &IkOptions::default())
+                .expect("solve");
             let (dp, dr) = errors(&f.mujoco_wrist(side, &q), &target);
             worst = (worst.0.max(dp), worst.1.max(dr));
         }

@@ -1,24 +1,34 @@
-//! `rpl-teleop`: the G1's wireless remote (from `/rpl/state`, which the PD bridge decodes from
-//! `rt/lowstate`) shaped into `/rpl/cmd/locomotion` at `rate_hz` of state time. With
-//! `--keyboard` the keys on stdin stand in for the remote (`rpl_teleop::Keyboard`: w/s/a/d,
-//! q/e, space, x enable, y walk, +/-); stdin closing is a stalled input. Config: `runtime:`,
-//! `teleop:` (see `rpl_teleop::TeleopConfig`) and `node:` (topics, rate).
+//! `rpl-teleop`: the operator's sources (`node.sources`, priority order: `avp` the Apple Vision
+//! Pro over gRPC, `remote` the G1's wireless remote from `/rpl/state`, `keyboard` keys on stdin)
+//! shaped into `/rpl/cmd/locomotion`, with the headset's hands retargeted to
+//! `/rpl/cmd/upper_body`, at `rate_hz` of state time; e-stop gestures and keys go to the PD
+//! bridge as damping requests. `--keyboard` replaces `remote` with `keyboard` (the sim's
+//! terminal). Config: `runtime:`, `teleop:` (see `rpl_teleop::TeleopConfig`), optional `avp:`
+//! (`rpl_teleop::avp::AvpConfig`) and `arms:` (`rpl_teleop::arms::ArmsConfig`), and `node:`.
 
-use anyhow::bail;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::{
     builtin_interfaces::Time,
-    rpl_msgs::{LocomotionCommand, RobotState},
+    rpl_msgs::{BridgeRequest, LocomotionCommand, RobotState, UpperBodyCommand},
 };
 use rpl_runtime::{
     CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
     config::{KeyError, Validate},
 };
-use rpl_teleop::{Keyboard, Teleop, TeleopConfig};
+use rpl_teleop::{
+    TeleopConfig,
+    arms::{Arms, ArmsConfig},
+    avp::{AvpConfig, Headset},
+    client::AvpClient,
+    relay::{Relay, Source},
+};
 use serde::Deserialize;
 
 #[derive(Parser)]
-#[command(name = "rpl-teleop", version, about = "operator input -> locomotion command")]
+#[command(name = "rpl-teleop", version, about = "operator input -> locomotion and arm commands")]
 struct Args {
     /// Read keys from stdin instead of the robot's remote (for the sim).
     #[arg(long)]
@@ -30,13 +40,24 @@ struct Args {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct NodeSection {
+    /// Sources in priority order.
+    #[serde(default = "sources")]
+    sources: Vec<Source>,
     #[serde(default = "state_topic")]
     state_topic: String,
     #[serde(default = "command_topic")]
     command_topic: String,
+    #[serde(default = "upper_body_topic")]
+    upper_body_topic: String,
+    #[serde(default = "request_topic")]
+    request_topic: String,
     /// Commands per second of state time.
     #[serde(default = "rate")]
     rate_hz: f64,
+}
+
+fn sources() -> Vec<Source> {
+    vec![Source::Remote]
 }
 
 fn state_topic() -> String {
@@ -45,6 +66,14 @@ fn state_topic() -> String {
 
 fn command_topic() -> String {
     "/rpl/cmd/locomotion".into()
+}
+
+fn upper_body_topic() -> String {
+    "/rpl/cmd/upper_body".into()
+}
+
+fn request_topic() -> String {
+    "/rpl/bridge/request".into()
 }
 
 fn rate() -> f64 {
@@ -57,6 +86,10 @@ struct File {
     #[serde(default)]
     runtime: RuntimeConfig,
     teleop: TeleopConfig,
+    #[serde(default)]
+    avp: Option<AvpConfig>,
+    #[serde(default)]
+    arms: Option<ArmsConfig>,
     node: NodeSection,
 }
 
@@ -64,8 +97,33 @@ impl Validate for File {
     fn validate(&self) -> Result<(), KeyError> {
         self.runtime.validate().map_err(|e| e.under("runtime"))?;
         self.teleop.validate().map_err(|e| e.under("teleop"))?;
-        if !(self.node.rate_hz.is_finite() && self.node.rate_hz > 0.0) {
+        if let Some(a) = &self.avp {
+            a.validate().map_err(|e| e.under("avp"))?;
+        }
+        if let Some(a) = &self.arms {
+            a.validate().map_err(|e| e.under("arms"))?;
+        }
+        let n = &self.node;
+        if !(n.rate_hz.is_finite() && n.rate_hz > 0.0) {
             return Err(KeyError::new("node.rate_hz", "must be > 0"));
+        }
+        if n.sources.is_empty() || n.sources.len() > rpl_teleop::MAX_SOURCES {
+            return Err(KeyError::new("node.sources", "needs 1 to 4 sources"));
+        }
+        for (i, s) in n.sources.iter().enumerate() {
+            if n.sources[..i].contains(s) {
+                return Err(KeyError::new("node.sources", format!("{s:?} is listed twice")));
+            }
+        }
+        let avp = n.sources.contains(&Source::Avp);
+        if avp && self.avp.is_none() {
+            return Err(KeyError::new("avp", "the avp source needs an avp: section"));
+        }
+        if self.arms.is_some() && !avp {
+            return Err(KeyError::new(
+                "arms",
+                "the arms follow the headset: add avp to node.sources",
+            ));
         }
         Ok(())
     }
@@ -73,18 +131,48 @@ impl Validate for File {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    if args.common.config.is_none() {
+    let Some(config_path) = args.common.config.clone() else {
         bail!("--config FILE is required (e.g. config/teleop/g1_remote.yaml)");
+    };
+    let mut file: File = args.common.load_config(None)?;
+    if args.keyboard {
+        for s in &mut file.node.sources {
+            if *s == Source::Remote {
+                *s = Source::Keyboard;
+            }
+        }
+        if !file.node.sources.contains(&Source::Keyboard) {
+            file.node.sources.push(Source::Keyboard);
+        }
     }
-    let file: File = args.common.load_config(None)?;
+    let arms = match file.arms.clone() {
+        Some(a) => Some(Arms::load(a, config_path.parent()).context("arms")?),
+        None => None,
+    };
+    let headset = file.avp.clone().map(Headset::new);
+    let mut relay = Relay::new(&file.node.sources, &file.teleop, headset, arms);
+
     let mut node = RplNode::start("/rpl", "teleop", &file.runtime, &args.common)?;
     let mut state = node.subscription::<RobotState>(&file.node.state_topic, Qos::Control)?;
     let mut out = node.publisher::<LocomotionCommand>(&file.node.command_topic, Qos::Command)?;
+    let mut upper =
+        node.publisher::<UpperBodyCommand>(&file.node.upper_body_topic, Qos::Command)?;
+    let mut requests = node.publisher::<BridgeRequest>(&file.node.request_topic, Qos::Command)?;
     let mut waiter = node.waiter()?;
     waiter.register(&mut state)?;
+    let mut client = match &file.avp {
+        Some(a) if file.node.sources.contains(&Source::Avp) => {
+            // A stream silent for 4 input timeouts (at least 1 s) is reconnected.
+            let stall = (4.0 * file.teleop.input_timeout).max(1.0);
+            let mut c = AvpClient::spawn(a.address.clone(), a.reconnect, stall)?;
+            waiter.register_source(c.wake_source())?;
+            Some(c)
+        }
+        _ => None,
+    };
     let period = 1.0 / file.node.rate_hz;
-    // Keys arrive from a reader thread (stdin blocks); None when stdin is closed.
-    let keys = args.keyboard.then(|| {
+    // Keys arrive from a reader thread (stdin blocks); disconnected when stdin is closed.
+    let keys = file.node.sources.contains(&Source::Keyboard).then(|| {
         let (tx, rx) = std::sync::mpsc::channel::<char>();
         std::thread::spawn(move || {
             use std::io::Read;
@@ -97,25 +185,42 @@ fn main() -> anyhow::Result<()> {
         });
         rx
     });
-    let mut keyboard = Keyboard::new(&file.teleop);
-    let mut keyboard_open = true;
-    let mut core = Teleop::new(file.teleop);
     let mut next: Option<f64> = None;
-    // The last state's time and when it came: without new states, time goes on from it.
-    let mut last_state: Option<(f64, std::time::Instant)> = None;
-    tracing::info!(
-        source = if args.keyboard { "keyboard" } else { "wireless remote" },
-        "teleop running"
-    );
+    // The last state's time and when it came: between states (and without them) time goes on
+    // from it on the wall clock, so headset frames get state-time stamps and a lost state
+    // stream still eases the command to a stop.
+    let mut last_state: Option<(f64, Instant)> = None;
+    let mut early = 0u64;
+    tracing::info!(sources = ?file.node.sources, "teleop running");
     loop {
-        let c = core.counts();
+        let (h, a) = (relay.headset(), relay.arms());
+        let hc = h.map(|h| h.counts()).unwrap_or_default();
+        let now_t = last_state.map(|(t0, at)| t0 + at.elapsed().as_secs_f64());
+        let age_ms = match (h.and_then(|h| h.last_frame()), now_t) {
+            (Some(f), Some(n)) => ((n - f).max(0.0) * 1e3) as u64,
+            _ => u64::MAX,
+        };
+        let cs = client.as_ref().map(|c| c.stats());
+        let load = |f: fn(&rpl_teleop::client::ClientStats) -> u64| cs.map_or(0, f);
         let counters = [
-            ("inputs", c.inputs),
-            ("refused", c.refused),
-            ("stale", c.stale),
             ("sent", out.sent()),
+            ("upper_sent", upper.sent()),
+            ("source", relay.current() as u64),
+            (
+                "avp_connected",
+                load(|s| u64::from(s.connected.load(std::sync::atomic::Ordering::Relaxed))),
+            ),
+            ("avp_connects", load(|s| s.connects.load(std::sync::atomic::Ordering::Relaxed))),
+            ("avp_dropped", load(|s| s.dropped.load(std::sync::atomic::Ordering::Relaxed))),
+            ("avp_frames", hc.frames),
+            ("avp_refused", hc.refused),
+            ("avp_rate_hz", h.map_or(0, |h| h.rate().round() as u64)),
+            ("avp_age_ms", age_ms),
+            ("avp_early", early),
+            ("estops", hc.estops),
+            ("ik_unreached", a.map_or(0, |a| a.counts().unreached)),
         ];
-        if node.wait(&mut waiter, Some(std::time::Duration::from_secs_f64(period)), &counters)?
+        if node.wait(&mut waiter, Some(Duration::from_secs_f64(period)), &counters)?
             == Wake::Shutdown
         {
             break;
@@ -123,10 +228,10 @@ fn main() -> anyhow::Result<()> {
         if let Some(rx) = &keys {
             loop {
                 match rx.try_recv() {
-                    Ok(c) => keyboard.key(c),
+                    Ok(c) => relay.on_key(c),
                     Err(std::sync::mpsc::TryRecvError::Empty) => break,
                     Err(std::sync::mpsc::TryRecvError::Disconnected) => {
-                        keyboard_open = false;
+                        relay.keyboard_closed();
                         break;
                     }
                 }
@@ -135,29 +240,63 @@ fn main() -> anyhow::Result<()> {
         let mut latest = None;
         while let Some((s, _)) = state.take() {
             let t = s.header.stamp.as_secs_f64();
-            if keys.is_none() {
-                core.on_remote(&s.remote, t);
-            } else if keyboard_open {
-                core.on_remote(&keyboard.remote(), t);
-            }
+            relay.on_state(&s.remote, t);
             latest = Some(t);
         }
-        // Commands follow state time; without new states (the bridge or the remote gone) time
-        // goes on from the last one on the wall clock, so the command still eases to a stop.
         if let Some(t) = latest {
-            last_state = Some((t, std::time::Instant::now()));
+            if last_state.is_none() {
+                tracing::info!(t, "first robot state: commands follow state time");
+            }
+            last_state = Some((t, Instant::now()));
+        }
+        if let Some(c) = client.as_mut() {
+            while let Some((u, arrived)) = c.try_recv() {
+                // Stamped in state time: the last state's time plus the wall time since.
+                let Some((t0, at)) = last_state else {
+                    early += 1;
+                    continue;
+                };
+                let t = t0 + arrived.saturating_duration_since(at).as_secs_f64();
+                if let Err(e) = relay.on_headset(&u, t) {
+                    tracing::debug!(error = %e, "headset update refused");
+                }
+            }
         }
         let Some((t0, at)) = last_state else { continue };
         let t = latest.unwrap_or_else(|| t0 + at.elapsed().as_secs_f64());
         if next.is_none_or(|n| t + 1e-9 >= n) {
-            let mut cmd = core.command(t);
-            cmd.header.stamp = Time::from_secs_f64(t);
+            let o = relay.tick(t);
+            let stamp = Time::from_secs_f64(t);
+            if let Some(src) = o.estop {
+                let req = BridgeRequest {
+                    request: BridgeRequest::REQUEST_ESTOP,
+                    reason: format!("teleop: e-stop from {src:?}"),
+                    ..BridgeRequest::default()
+                };
+                tracing::warn!(source = ?src, "e-stop requested");
+                let req = BridgeRequest { header: stamped(stamp), ..req };
+                if let Err(e) = requests.publish(req) {
+                    tracing::error!(error = %e, "e-stop request not sent");
+                }
+            }
+            let mut cmd = o.locomotion;
+            cmd.header.stamp = stamp;
             if let Err(e) = out.publish(cmd) {
                 tracing::warn!(error = %e, "command not sent");
+            }
+            if let Some(mut u) = o.upper_body {
+                u.header.stamp = stamp;
+                if let Err(e) = upper.publish(u) {
+                    tracing::warn!(error = %e, "upper-body command not sent");
+                }
             }
             next = Some(next.map_or(t, |n| n.max(t - period)) + period);
         }
     }
-    node.final_heartbeat("stopped", &[("inputs", core.counts().inputs), ("sent", out.sent())]);
+    node.final_heartbeat("stopped", &[("sent", out.sent()), ("upper_sent", upper.sent())]);
     Ok(())
+}
+
+fn stamped(stamp: Time) -> rpl_msgs::std_msgs::Header {
+    rpl_msgs::std_msgs::Header { stamp, ..Default::default() }
 }

@@ -1,0 +1,171 @@
+//! The relay: every configured source (headset, remote, keyboard), each with its own [`Teleop`]
+//! core, behind one [`Mux`]; the headset's arms through [`Arms`]; e-stop requests from any
+//! source. Pure, with time injected: the node feeds it states, headset updates and ticks.
+
+use serde::Deserialize;
+
+use crate::arms::{ARM_MOTORS, Arms};
+use crate::avp::{AvpError, Headset, pb};
+use crate::ik::ARM_DOF;
+use crate::{Keyboard, Mux, Teleop, TeleopConfig};
+use rpl_msgs::rpl_msgs::{LocomotionCommand, UpperBodyCommand, WirelessRemote};
+
+/// An input source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The Apple Vision Pro (needs an `avp:` section).
+    Avp,
+    /// The G1's wireless remote, from the robot state.
+    Remote,
+    /// Keys on the node's stdin, paced by the robot state (for the sim).
+    Keyboard,
+}
+
+/// What a tick produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Output {
+    /// The locomotion command.
+    pub locomotion: LocomotionCommand,
+    /// Upper-body targets (the 14 arm joints), once the headset has been enabled.
+    pub upper_body: Option<UpperBodyCommand>,
+    /// An e-stop was asked for since the last tick, by this source.
+    pub estop: Option<Source>,
+}
+
+/// The relay core.
+pub struct Relay {
+    sources: Vec<Source>,
+    mux: Mux,
+    headset: Option<Headset>,
+    arms: Option<Arms>,
+    keyboard: Keyboard,
+    keyboard_open: bool,
+    /// The arms are ours once the headset was first enabled.
+    arms_engaged: bool,
+    /// The newest frame's wrists and time, solved at the next tick (IK once per output, not per
+    /// frame: the stream may be faster than the command rate).
+    wrists: Option<([Option<nalgebra::Isometry3<f64>>; 2], f64)>,
+    estop: Option<Source>,
+}
+
+impl Relay {
+    /// A relay over `sources` in priority order (a headset source needs `headset`; `arms`
+    /// only follow a headset).
+    pub fn new(
+        sources: &[Source],
+        teleop: &TeleopConfig,
+        headset: Option<Headset>,
+        arms: Option<Arms>,
+    ) -> Relay {
+        let cores = sources.iter().map(|_| Teleop::new(teleop.clone())).collect();
+        Relay {
+            sources: sources.to_vec(),
+            mux: Mux::new(cores),
+            headset,
+            arms,
+            keyboard: Keyboard::new(teleop),
+            keyboard_open: true,
+            arms_engaged: false,
+            wrists: None,
+            estop: None,
+        }
+    }
+
+    fn index(&self, s: Source) -> Option<usize> {
+        self.sources.iter().position(|x| *x == s)
+    }
+
+    /// The source in control of the locomotion now.
+    pub fn current(&self) -> Source {
+        self.sources[self.mux.current()]
+    }
+
+    /// The headset's state, if configured.
+    pub fn headset(&self) -> Option<&Headset> {
+        self.headset.as_ref()
+    }
+
+    /// The arms' state, if configured.
+    pub fn arms(&self) -> Option<&Arms> {
+        self.arms.as_ref()
+    }
+
+    /// Source `s`'s core.
+    pub fn core(&mut self, s: Source) -> Option<&mut Teleop> {
+        let i = self.index(s)?;
+        Some(self.mux.core(i))
+    }
+
+    /// A key typed on the keyboard source.
+    pub fn on_key(&mut self, c: char) {
+        self.keyboard.key(c);
+        if self.keyboard.take_estop() && self.index(Source::Keyboard).is_some() {
+            self.estop = Some(Source::Keyboard);
+        }
+    }
+
+    /// The keyboard's input ended (stdin closed): its core goes stale.
+    pub fn keyboard_closed(&mut self) {
+        self.keyboard_open = false;
+    }
+
+    /// A robot state at `t` (s): the remote reading, and the keyboard's pace.
+    pub fn on_state(&mut self, remote: &WirelessRemote, t: f64) {
+        if let Some(i) = self.index(Source::Remote) {
+            self.mux.core(i).on_remote(remote, t);
+        }
+        if let Some(i) = self.index(Source::Keyboard)
+            && self.keyboard_open
+        {
+            let r = self.keyboard.remote();
+            self.mux.core(i).on_remote(&r, t);
+        }
+    }
+
+    /// A headset update received at `t` (s). Malformed updates are refused (returned) and change
+    /// nothing.
+    pub fn on_headset(&mut self, u: &pb::HandUpdate, t: f64) -> Result<(), AvpError> {
+        let i = self.index(Source::Avp);
+        let (Some(h), Some(i)) = (self.headset.as_mut(), i) else {
+            return Ok(());
+        };
+        let frames = h.counts().frames;
+        h.on_update(u, t)?;
+        if h.counts().frames == frames {
+            return Ok(()); // a control message
+        }
+        if h.take_estop() {
+            self.estop = Some(Source::Avp);
+        }
+        let intent = *h.intent();
+        self.mux.core(i).on_levels(intent.sticks, intent.enabled, intent.walking, t);
+        self.arms_engaged |= intent.enabled;
+        self.wrists = Some((intent.wrists, t));
+        Ok(())
+    }
+
+    /// The outputs at `t` (s).
+    pub fn tick(&mut self, t: f64) -> Output {
+        let locomotion = self.mux.command(t);
+        let upper_body = match self.arms.as_mut() {
+            Some(a) if self.arms_engaged => {
+                if let Some((w, at)) = self.wrists.take() {
+                    a.on_wrists(&w, at);
+                }
+                let q = a.targets(t);
+                let mut joint_indices = Vec::with_capacity(2 * ARM_DOF);
+                for first in ARM_MOTORS {
+                    joint_indices.extend((0..ARM_DOF as u8).map(|k| first + k));
+                }
+                Some(UpperBodyCommand {
+                    joint_indices,
+                    q: q.iter().map(|v| *v as f32).collect(),
+                    ..UpperBodyCommand::default()
+                })
+            }
+            _ => None,
+        };
+        Output { locomotion, upper_body, estop: self.estop.take() }
+    }
+}
