@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from conftest import REPO, bin_dir, release_bin_dir, rpl_bin
 from test_launch import _domains, launch_cmd
-from test_teleop import state
+from test_teleop import start_states
 
 PEER = Path(__file__).with_name("avp_peer.py")
 HOME = yaml.safe_load((REPO / "config/teleop/avp.yaml").read_text())["arms"]["default"]
@@ -74,16 +74,7 @@ def test_the_relay_follows_a_scripted_headset(tmp_path):
     loco = echo("/rpl/cmd/locomotion", "rpl_msgs/msg/LocomotionCommand", net, tmp_path / "loco.jsonl")
     upper = echo("/rpl/cmd/upper_body", "rpl_msgs/msg/UpperBodyCommand", net, tmp_path / "upper.jsonl")
     try:
-        lines = [state(1.0 + 0.01 * k) for k in range(1100)]  # 11 s of robot states at 100 Hz
-        pub = subprocess.Popen([str(rpl_bin()), "topic", "pub", "/rpl/state", "rpl_msgs/msg/RobotState", "-",
-                                "--rate", "100", "--count", str(len(lines)), "--wait-readers", "1", *net],
-                               stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        pub.stdin.write("\n".join(lines) + "\n")
-        pub.stdin.close()
-        deadline = time.monotonic() + 30
-        while "first robot state" not in (tmp_path / "teleop.log").read_text():  # then the operator starts
-            assert time.monotonic() < deadline and pub.poll() is None, "no states reached the relay"
-            time.sleep(0.05)
+        pub = start_states(11.0, net, tmp_path / "teleop.log")  # then the operator starts
         head.stdin.write("go\n")
         head.stdin.flush()
         assert pub.wait(timeout=60) == 0, pub.stderr.read()

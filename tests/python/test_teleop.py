@@ -48,6 +48,22 @@ def stop(teleop, echo):
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
 
+def start_states(seconds, net, log):
+    """Publishes `seconds` of 100 Hz robot states (from t = 1 s) in the background and waits
+    until the relay logging to `log` has its first one; returns the publisher."""
+    lines = [state(1.0 + 0.01 * k) for k in range(int(seconds * 100))]
+    pub = subprocess.Popen([str(rpl_bin()), "topic", "pub", "/rpl/state", "rpl_msgs/msg/RobotState", "-",
+                            "--rate", "100", "--count", str(len(lines)), "--wait-readers", "1", *net],
+                           stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pub.stdin.write("\n".join(lines) + "\n")
+    pub.stdin.close()
+    deadline = time.monotonic() + 30
+    while "first robot state" not in log.read_text():
+        assert time.monotonic() < deadline and pub.poll() is None, "no states reached the relay"
+        time.sleep(0.05)
+    return pub
+
+
 def publish_states(lines, net):
     pub = subprocess.run([str(rpl_bin()), "topic", "pub", "/rpl/state", "rpl_msgs/msg/RobotState", "-",
                           "--rate", "100", "--count", str(len(lines)), "--wait-readers", "1", *net],
@@ -101,3 +117,53 @@ def test_keys_on_stdin_drive_the_command_and_closing_stdin_stops_it(tmp_path):
     assert walking, "the keys enabled teleop and walk"
     assert max(c["vx"] for c in walking) == pytest.approx(0.8, abs=1e-3), "four w's: full stick"
     assert cmds[-1]["mode"] == 0 and cmds[-1]["vx"] == 0.0, "closed stdin: stance at rest"
+
+
+def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp_path):
+    """`config/teleop/gamepad.yaml` with its device a FIFO standing in for /dev/input/event*:
+    evdev records written to it (dead-man LB held, X enable, Y walk, left stick up) walk the
+    command at full speed; B asks the bridge for an e-stop; unplugging (closing the FIFO) stops
+    the robot in stance."""
+    import os
+    import struct
+    domain = str(next(_domains))
+    net = ["--network", "loopback", "--domain-id", domain]
+    fifo = tmp_path / "event-joystick"
+    os.mkfifo(fifo)
+    log = open(tmp_path / "teleop.log", "w+")
+    teleop = subprocess.Popen([str(bin_dir() / "rpl-teleop"), "--config", str(REPO / "config/teleop/gamepad.yaml"),
+                               "--set", f"gamepad.device={fifo}", *net], stdout=log, stderr=subprocess.STDOUT)
+    echo = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/cmd/locomotion",
+                             "rpl_msgs/msg/LocomotionCommand", "--qos", "command", *net],
+                            stdout=open(tmp_path / "loco.jsonl", "w"), stderr=subprocess.DEVNULL)
+    requests = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/bridge/request",
+                                 "rpl_msgs/msg/BridgeRequest", "--qos", "command", *net],
+                                stdout=open(tmp_path / "req.jsonl", "w"), stderr=subprocess.DEVNULL)
+
+    def ev(kind, code, value):
+        return struct.pack("@qqHHi", 0, 0, kind, code, value)  # struct input_event, 64-bit
+
+    try:
+        dev = open(fifo, "wb", buffering=0)  # the pad is plugged in
+        pub = start_states(4.0, net, tmp_path / "teleop.log")
+        dev.write(ev(1, 310, 1) + ev(3, 1, -32768) + ev(1, 307, 1) + ev(0, 0, 0))
+        time.sleep(0.1)
+        dev.write(ev(1, 307, 0) + ev(1, 308, 1) + ev(0, 0, 0))
+        time.sleep(1.5)
+        dev.write(ev(1, 305, 1) + ev(0, 0, 0))  # B: e-stop
+        time.sleep(0.3)
+        dev.close()  # unplugged while walking
+        assert pub.wait(timeout=60) == 0, pub.stderr.read()
+    finally:
+        teleop.send_signal(signal.SIGTERM)
+        teleop.wait(timeout=30)
+        for p in (echo, requests):
+            p.send_signal(signal.SIGTERM)
+            p.wait(timeout=30)
+    cmds = [json.loads(l) for l in (tmp_path / "loco.jsonl").read_text().splitlines() if l.startswith("{")]
+    reqs = [json.loads(l) for l in (tmp_path / "req.jsonl").read_text().splitlines() if l.startswith("{")]
+    assert "gamepad connected" in (tmp_path / "teleop.log").read_text()
+    walking = [c for c in cmds if c["mode"] == 1]
+    assert walking and max(c["vx"] for c in walking) == pytest.approx(0.8, abs=1e-3), "full stick forward"
+    assert [r["request"] for r in reqs] == [4] and "Gamepad" in reqs[0]["reason"], reqs
+    assert cmds[-1]["mode"] == 0 and cmds[-1]["vx"] == 0.0, "unplugged: stance at rest"

@@ -6,21 +6,24 @@
 //! - buttons (edges, not levels): enable / disable, walk / stance, base height up / down in
 //!   steps within limits;
 //! - safety: nothing but stance at zero velocity unless enabled; an input older than
-//!   `input_timeout` or a non-finite stick is refused (counted) and the command eases to zero
-//!   velocity under the same acceleration limits, then stance.
+//!   `input_timeout` disables the source (it must be enabled again when its input returns) and a
+//!   non-finite stick is refused (counted); the command eases to zero velocity under the same
+//!   acceleration limits, then stance.
 //!
 //! Sources: the G1's own wireless remote (decoded in `rpl_msgs::RobotState.remote` from
 //! `rt/lowstate`), so a user with only the robot can walk it; a keyboard ([`Keyboard`]) for the
 //! sim; the Apple Vision Pro ([`avp`]: gestures drive the locomotion, the wrists the arms through
 //! [`arms`] and [`ik`]; [`client`] is the gRPC connection). Each source has its own core;
 //! [`Mux`] picks the highest-priority enabled one, switching only when the command is at rest.
-//! E-stop: the headset's gesture and the keyboard's `!` ask the PD bridge for damping; the remote's
-//! own e-stop (L2+B) and damping (select) stay with the bridge, which reads the remote itself.
-//! Not yet: a gamepad.
+//! A gamepad ([`gamepad`], read from Linux's evdev) drives the same core as the remote.
+//! E-stop: the headset's gesture, the gamepad's e-stop button and the keyboard's `!` ask the PD
+//! bridge for damping; the remote's own e-stop (L2+B) and damping (select) stay with the bridge,
+//! which reads the remote itself.
 
 pub mod arms;
 pub mod avp;
 pub mod client;
+pub mod gamepad;
 pub mod ik;
 pub mod relay;
 
@@ -262,6 +265,13 @@ impl Teleop {
         self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
     }
 
+    /// Disables (as the enable button would): the command eases to a stop, then stance, until
+    /// enabled again.
+    pub fn disable(&mut self) {
+        self.enabled = false;
+        self.walking = false;
+    }
+
     /// Whether this source is enabled and its input fresh at `t` (s): it may take control.
     pub fn active(&self, t: f64) -> bool {
         self.enabled && self.sticks.is_some_and(|(at, _)| t - at <= self.cfg.input_timeout)
@@ -279,6 +289,9 @@ impl Teleop {
         let fresh = self.sticks.filter(|(at, _)| t - at <= self.cfg.input_timeout);
         if self.sticks.is_some() && fresh.is_none() {
             self.counts.stale += 1;
+            // A stalled source is disabled: when its input returns, nothing walks until the
+            // operator enables again (a level source, the headset, sends its enable each frame).
+            self.disable();
         }
         let target = match fresh {
             Some((_, v)) if self.enabled && self.walking => v,

@@ -1,4 +1,4 @@
-//! The relay: every configured source (headset, remote, keyboard), each with its own [`Teleop`]
+//! The relay: every configured source (headset, remote, keyboard, gamepad), each with its own [`Teleop`]
 //! core, behind one [`Mux`]; the headset's arms through [`Arms`]; e-stop requests from any
 //! source. Pure, with time injected: the node feeds it states, headset updates and ticks.
 
@@ -6,6 +6,7 @@ use serde::Deserialize;
 
 use crate::arms::{ARM_MOTORS, Arms};
 use crate::avp::{AvpError, Headset, pb};
+use crate::gamepad::{Gamepad, PadMsg};
 use crate::ik::ARM_DOF;
 use crate::{Keyboard, Mux, Teleop, TeleopConfig};
 use rpl_msgs::rpl_msgs::{LocomotionCommand, UpperBodyCommand, WirelessRemote};
@@ -20,6 +21,8 @@ pub enum Source {
     Remote,
     /// Keys on the node's stdin, paced by the robot state (for the sim).
     Keyboard,
+    /// A gamepad on Linux's evdev (needs a `gamepad:` section), paced by the robot state.
+    Gamepad,
 }
 
 /// What a tick produced.
@@ -41,6 +44,8 @@ pub struct Relay {
     arms: Option<Arms>,
     keyboard: Keyboard,
     keyboard_open: bool,
+    gamepad: Option<Gamepad>,
+    pad_connected: bool,
     /// The arms are ours once the headset was first enabled.
     arms_engaged: bool,
     /// The newest frame's wrists and time, solved at the next tick (IK once per output, not per
@@ -58,6 +63,17 @@ impl Relay {
         headset: Option<Headset>,
         arms: Option<Arms>,
     ) -> Relay {
+        Relay::with_gamepad(sources, teleop, headset, arms, None)
+    }
+
+    /// [`Relay::new`] with a gamepad for the gamepad source.
+    pub fn with_gamepad(
+        sources: &[Source],
+        teleop: &TeleopConfig,
+        headset: Option<Headset>,
+        arms: Option<Arms>,
+        gamepad: Option<Gamepad>,
+    ) -> Relay {
         let cores = sources.iter().map(|_| Teleop::new(teleop.clone())).collect();
         Relay {
             sources: sources.to_vec(),
@@ -66,6 +82,8 @@ impl Relay {
             arms,
             keyboard: Keyboard::new(teleop),
             keyboard_open: true,
+            gamepad,
+            pad_connected: false,
             arms_engaged: false,
             wrists: None,
             estop: None,
@@ -84,6 +102,27 @@ impl Relay {
     /// The headset's state, if configured.
     pub fn headset(&self) -> Option<&Headset> {
         self.headset.as_ref()
+    }
+
+    /// The gamepad's state, if configured.
+    pub fn gamepad(&self) -> Option<&Gamepad> {
+        self.gamepad.as_ref()
+    }
+
+    /// A message from the gamepad reader.
+    pub fn on_pad(&mut self, m: &PadMsg) {
+        let Some(pad) = self.gamepad.as_mut() else { return };
+        match m {
+            PadMsg::Connected => self.pad_connected = true,
+            PadMsg::Disconnected => {
+                self.pad_connected = false;
+                pad.disconnected();
+            }
+            PadMsg::Event(e) => pad.on_event(e),
+        }
+        if pad.take_estop() && self.sources.contains(&Source::Gamepad) {
+            self.estop = Some(Source::Gamepad);
+        }
     }
 
     /// The arms' state, if configured.
@@ -121,6 +160,13 @@ impl Relay {
             let r = self.keyboard.remote();
             self.mux.core(i).on_remote(&r, t);
         }
+        // The pad reports changes only: its state counts as fresh while the device is open.
+        if let (Some(i), Some(pad)) = (self.index(Source::Gamepad), self.gamepad.as_ref())
+            && self.pad_connected
+        {
+            let r = pad.remote();
+            self.mux.core(i).on_remote(&r, t);
+        }
     }
 
     /// A headset update received at `t` (s). Malformed updates are refused (returned) and change
@@ -145,8 +191,14 @@ impl Relay {
         Ok(())
     }
 
-    /// The outputs at `t` (s).
+    /// The outputs at `t` (s). After an e-stop from any source every source is disabled: once
+    /// the bridge is back, nothing walks until an operator enables again.
     pub fn tick(&mut self, t: f64) -> Output {
+        if self.estop.is_some() {
+            for i in 0..self.sources.len() {
+                self.mux.core(i).disable();
+            }
+        }
         let locomotion = self.mux.command(t);
         let upper_body = match self.arms.as_mut() {
             Some(a) if self.arms_engaged => {

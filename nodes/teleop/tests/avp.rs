@@ -5,11 +5,14 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rpl_msgs::rpl_msgs::{LocomotionCommand, WirelessRemote};
 use rpl_runtime::config::{self, Origin};
+use rpl_teleop::Mux;
 use rpl_teleop::arms::{Arms, ArmsConfig};
 use rpl_teleop::avp::{
     AvpConfig, AvpError, Headset, Shape, decode, head_to_wire, pb, synthetic_hand,
 };
-use rpl_teleop::{Mux, Teleop, TeleopConfig};
+
+mod common;
+use common::teleop;
 
 const AVP: &str = r#"
 address: http://127.0.0.1:12345
@@ -21,18 +24,6 @@ hold: 0.3
 estop_hold: 0.5
 drag_full: 0.15
 max_offset: 0.5
-"#;
-
-const TELEOP: &str = r#"
-dead_zone: 0.1
-vx_forward: 0.8
-vx_backward: 0.4
-vy_max: 0.3
-yaw_rate_max: 1.0
-accel: [1.0, 1.0, 2.0]
-base_height: [0.75, 0.02, 0.65, 0.79]
-input_timeout: 0.2
-buttons: {enable: x, walk: y, height_up: up, height_down: down}
 "#;
 
 const ARMS: &str = r#"
@@ -49,11 +40,6 @@ hold: 0.5
 fn headset() -> Headset {
     let cfg: AvpConfig = config::from_str(AVP, Origin("test".into()), &[]).expect("avp config");
     Headset::new(cfg)
-}
-
-fn teleop() -> Teleop {
-    let cfg: TeleopConfig = config::from_str(TELEOP, Origin("test".into()), &[]).expect("teleop");
-    Teleop::new(cfg)
 }
 
 fn arms() -> Arms {

@@ -5,21 +5,8 @@ use rpl_msgs::rpl_msgs::{LocomotionCommand, WirelessRemote};
 use rpl_runtime::config::{self, Origin, Validate};
 use rpl_teleop::{Teleop, TeleopConfig};
 
-const CONFIG: &str = r#"
-dead_zone: 0.1
-vx_forward: 0.8
-vx_backward: 0.4
-vy_max: 0.3
-yaw_rate_max: 1.0
-accel: [1.0, 1.0, 2.0]
-base_height: [0.75, 0.02, 0.65, 0.79]
-input_timeout: 0.2
-buttons: {enable: x, walk: y, height_up: up, height_down: down}
-"#;
-
-fn teleop() -> Teleop {
-    Teleop::new(config::from_str(CONFIG, Origin("test".into()), &[]).expect("config"))
-}
+mod common;
+use common::{TELEOP as CONFIG, teleop};
 
 fn remote(buttons: u16, ly: f32, lx: f32, rx: f32) -> WirelessRemote {
     WirelessRemote { buttons, lx, ly, rx, ry: 0.0 }
@@ -116,6 +103,14 @@ fn stale_or_non_finite_input_brings_the_robot_to_a_stop() {
     let stopped = stopped_at.expect("stops");
     assert!((stopped - 1.0).abs() < 0.05, "0.2 s timeout + 0.8 s at 1 m/s^2: {stopped}");
     assert!(t.counts().stale > 0);
+    // The remote comes back with the stick still forward: nothing walks until enabled again.
+    for _ in 0..100 {
+        t_now += 0.01;
+        t.on_remote(&remote(0, 1.0, 0.0, 0.0), t_now);
+        let c = t.command(t_now);
+        assert_eq!((c.mode, c.vx), (LocomotionCommand::MODE_STANCE, 0.0), "stays stopped");
+    }
+    assert!(!t.enabled());
     // A non-finite stick is refused and counted, never used.
     let (mut t, now) = walking();
     t.on_remote(&remote(0, f32::NAN, 0.0, 0.0), now + 0.01);

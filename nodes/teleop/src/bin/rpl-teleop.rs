@@ -1,10 +1,11 @@
 //! `rpl-teleop`: the operator's sources (`node.sources`, priority order: `avp` the Apple Vision
-//! Pro over gRPC, `remote` the G1's wireless remote from `/rpl/state`, `keyboard` keys on stdin)
-//! shaped into `/rpl/cmd/locomotion`, with the headset's hands retargeted to
+//! Pro over gRPC, `remote` the G1's wireless remote from `/rpl/state`, `keyboard` keys on stdin,
+//! `gamepad` an evdev gamepad) shaped into `/rpl/cmd/locomotion`, with the headset's hands retargeted to
 //! `/rpl/cmd/upper_body`, at `rate_hz` of state time; e-stop gestures and keys go to the PD
 //! bridge as damping requests. `--keyboard` replaces `remote` with `keyboard` (the sim's
 //! terminal). Config: `runtime:`, `teleop:` (see `rpl_teleop::TeleopConfig`), optional `avp:`
-//! (`rpl_teleop::avp::AvpConfig`) and `arms:` (`rpl_teleop::arms::ArmsConfig`), and `node:`.
+//! (`rpl_teleop::avp::AvpConfig`), `arms:` (`rpl_teleop::arms::ArmsConfig`) and `gamepad:`
+//! (`rpl_teleop::gamepad::GamepadConfig`), and `node:`.
 
 use std::time::{Duration, Instant};
 
@@ -23,6 +24,7 @@ use rpl_teleop::{
     arms::{Arms, ArmsConfig},
     avp::{AvpConfig, Headset},
     client::AvpClient,
+    gamepad::{Gamepad, GamepadConfig},
     relay::{Relay, Source},
 };
 use serde::Deserialize;
@@ -90,6 +92,8 @@ struct File {
     avp: Option<AvpConfig>,
     #[serde(default)]
     arms: Option<ArmsConfig>,
+    #[serde(default)]
+    gamepad: Option<GamepadConfig>,
     node: NodeSection,
 }
 
@@ -102,6 +106,10 @@ impl Validate for File {
         }
         if let Some(a) = &self.arms {
             a.validate().map_err(|e| e.under("arms"))?;
+        }
+        if let Some(g) = &self.gamepad {
+            g.validate().map_err(|e| e.under("gamepad"))?;
+            g.check_buttons(&self.teleop.buttons)?;
         }
         let n = &self.node;
         if !(n.rate_hz.is_finite() && n.rate_hz > 0.0) {
@@ -118,6 +126,9 @@ impl Validate for File {
         let avp = n.sources.contains(&Source::Avp);
         if avp && self.avp.is_none() {
             return Err(KeyError::new("avp", "the avp source needs an avp: section"));
+        }
+        if n.sources.contains(&Source::Gamepad) && self.gamepad.is_none() {
+            return Err(KeyError::new("gamepad", "the gamepad source needs a gamepad: section"));
         }
         if self.arms.is_some() && !avp {
             return Err(KeyError::new(
@@ -150,7 +161,14 @@ fn main() -> anyhow::Result<()> {
         None => None,
     };
     let headset = file.avp.clone().map(Headset::new);
-    let mut relay = Relay::new(&file.node.sources, &file.teleop, headset, arms);
+    let pad = file.gamepad.as_ref().map(Gamepad::new);
+    let mut relay = Relay::with_gamepad(&file.node.sources, &file.teleop, headset, arms, pad);
+    let pad_rx = match &file.gamepad {
+        Some(g) if file.node.sources.contains(&Source::Gamepad) => {
+            Some(rpl_teleop::gamepad::spawn_reader(g.device.clone(), g.reopen)?)
+        }
+        _ => None,
+    };
 
     let mut node = RplNode::start("/rpl", "teleop", &file.runtime, &args.common)?;
     let mut state = node.subscription::<RobotState>(&file.node.state_topic, Qos::Control)?;
@@ -195,6 +213,7 @@ fn main() -> anyhow::Result<()> {
     loop {
         let (h, a) = (relay.headset(), relay.arms());
         let hc = h.map(|h| h.counts()).unwrap_or_default();
+        let pc = relay.gamepad().map(|g| g.counts()).unwrap_or_default();
         let now_t = last_state.map(|(t0, at)| t0 + at.elapsed().as_secs_f64());
         let age_ms = match (h.and_then(|h| h.last_frame()), now_t) {
             (Some(f), Some(n)) => ((n - f).max(0.0) * 1e3) as u64,
@@ -217,7 +236,9 @@ fn main() -> anyhow::Result<()> {
             ("avp_rate_hz", h.map_or(0, |h| h.rate().round() as u64)),
             ("avp_age_ms", age_ms),
             ("avp_early", early),
-            ("estops", hc.estops),
+            ("estops", hc.estops + pc.estops),
+            ("pad_events", pc.events),
+            ("pad_dropped", pc.dropped),
             ("ik_unreached", a.map_or(0, |a| a.counts().unreached)),
         ];
         if node.wait(&mut waiter, Some(Duration::from_secs_f64(period)), &counters)?
@@ -235,6 +256,14 @@ fn main() -> anyhow::Result<()> {
                         break;
                     }
                 }
+            }
+        }
+        if let Some(rx) = &pad_rx {
+            while let Ok(m) = rx.try_recv() {
+                if m == rpl_teleop::gamepad::PadMsg::Connected {
+                    tracing::info!("gamepad connected");
+                }
+                relay.on_pad(&m);
             }
         }
         let mut latest = None;
