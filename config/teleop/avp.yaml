@@ -2,7 +2,7 @@
 # avp_stream ecosystem): rpl-teleop connects to the headset's gRPC stream, turns gestures into
 # /rpl/cmd/locomotion and the hands into arm targets on /rpl/cmd/upper_body. The G1's wireless
 # remote stays a lower-priority source (it takes over when the headset is disabled or stalls
-# and the robot is at rest). README "Teleoperation" has the operator's set-up and gestures.
+# and the robot is at rest). README "Teleop" has the operator's set-up and gestures.
 runtime:
   dds:
     network: loopback

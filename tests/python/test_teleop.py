@@ -122,8 +122,8 @@ def test_keys_on_stdin_drive_the_command_and_closing_stdin_stops_it(tmp_path):
 def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp_path):
     """`config/teleop/gamepad.yaml` with its device a FIFO standing in for /dev/input/event*:
     evdev records written to it (dead-man LB held, X enable, Y walk, left stick up) walk the
-    command at full speed; B asks the bridge for an e-stop; unplugging (closing the FIFO) stops
-    the robot in stance."""
+    command at full speed; unplugging (closing the FIFO) mid-walk stops the robot in stance; once
+    plugged in again, B asks the bridge for an e-stop."""
     import os
     import struct
     domain = str(next(_domains))
@@ -132,7 +132,8 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
     os.mkfifo(fifo)
     log = open(tmp_path / "teleop.log", "w+")
     teleop = subprocess.Popen([str(bin_dir() / "rpl-teleop"), "--config", str(REPO / "config/teleop/gamepad.yaml"),
-                               "--set", f"gamepad.device={fifo}", *net], stdout=log, stderr=subprocess.STDOUT)
+                               "--set", f"gamepad.device={fifo}", "--set", "gamepad.reopen=0.1", *net],
+                              stdout=log, stderr=subprocess.STDOUT)
     echo = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/cmd/locomotion",
                              "rpl_msgs/msg/LocomotionCommand", "--qos", "command", *net],
                             stdout=open(tmp_path / "loco.jsonl", "w"), stderr=subprocess.DEVNULL)
@@ -145,14 +146,18 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
 
     try:
         dev = open(fifo, "wb", buffering=0)  # the pad is plugged in
-        pub = start_states(4.0, net, tmp_path / "teleop.log")
+        pub = start_states(6.0, net, tmp_path / "teleop.log")
         dev.write(ev(1, 310, 1) + ev(3, 1, -32768) + ev(1, 307, 1) + ev(0, 0, 0))
         time.sleep(0.1)
         dev.write(ev(1, 307, 0) + ev(1, 308, 1) + ev(0, 0, 0))
         time.sleep(1.5)
+        dev.close()  # unplugged while walking
+        time.sleep(1.5)
+        dev = open(fifo, "wb", buffering=0)  # plugged in again
+        time.sleep(0.2)
         dev.write(ev(1, 305, 1) + ev(0, 0, 0))  # B: e-stop
         time.sleep(0.3)
-        dev.close()  # unplugged while walking
+        dev.close()
         assert pub.wait(timeout=60) == 0, pub.stderr.read()
     finally:
         teleop.send_signal(signal.SIGTERM)
@@ -163,7 +168,12 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
     cmds = [json.loads(l) for l in (tmp_path / "loco.jsonl").read_text().splitlines() if l.startswith("{")]
     reqs = [json.loads(l) for l in (tmp_path / "req.jsonl").read_text().splitlines() if l.startswith("{")]
     assert "gamepad connected" in (tmp_path / "teleop.log").read_text()
-    walking = [c for c in cmds if c["mode"] == 1]
-    assert walking and max(c["vx"] for c in walking) == pytest.approx(0.8, abs=1e-3), "full stick forward"
-    assert [r["request"] for r in reqs] == [4] and "Gamepad" in reqs[0]["reason"], reqs
-    assert cmds[-1]["mode"] == 0 and cmds[-1]["vx"] == 0.0, "unplugged: stance at rest"
+    walking = [i for i, c in enumerate(cmds) if c["mode"] == 1]
+    assert walking and max(cmds[i]["vx"] for i in walking) == pytest.approx(0.8, abs=1e-3), "full stick forward"
+    stamp = lambda m: m["header"]["stamp"]["sec"] + m["header"]["stamp"]["nanosec"] * 1e-9
+    assert reqs and all(r["request"] == 4 and "Gamepad" in r["reason"] for r in reqs), reqs
+    t_estop = stamp(reqs[0])
+    after_unplug = [c for c in cmds[walking[-1] + 1:] if stamp(c) < t_estop]
+    assert after_unplug and after_unplug[-1]["mode"] == 0 and after_unplug[-1]["vx"] == 0.0, \
+        "unplugged: stance at rest before the e-stop"
+    assert stamp(reqs[-1]) - t_estop <= 0.5 + 1e-6, "the e-stop is repeated for 0.5 s"

@@ -193,6 +193,21 @@ impl Arms {
         &self.chains
     }
 
+    /// Starts the targets from the measured joints `q` (motor order, all 29; shorter or
+    /// non-finite input is ignored): call it until the arms are first driven, so the first
+    /// targets continue from where the arms are and ease toward the goals under the limits.
+    pub fn seed(&mut self, q: &[f32]) {
+        for (side, arm) in self.arms.iter_mut().enumerate() {
+            let first = usize::from(ARM_MOTORS[side]);
+            let Some(m) = q.get(first..first + ARM_DOF) else { continue };
+            if m.iter().all(|v| v.is_finite()) {
+                for (o, v) in arm.out.iter_mut().zip(m) {
+                    *o = f64::from(*v);
+                }
+            }
+        }
+    }
+
     /// The wrist target in the torso frame for a hand delta from its neutral.
     pub fn target(&self, side: usize, delta: &Isometry3<f64>) -> Isometry3<f64> {
         let home = &self.arms[side].home_pose;
@@ -209,7 +224,10 @@ impl Arms {
                     let target = self.target(side, delta);
                     let arm = &mut self.arms[side];
                     let mut q = arm.goal;
-                    if let Ok(r) = self.chains[side].solve(&target, &mut q, &arm.home, &self.opt) {
+                    let solved = self.chains[side].solve(&target, &mut q, &arm.home, &self.opt);
+                    if let Ok(r) = solved
+                        && q.iter().all(|v| v.is_finite())
+                    {
                         self.counts.solves += 1;
                         if r.pos_err > 0.01 || r.rot_err > 5f64.to_radians() {
                             self.counts.unreached += 1;

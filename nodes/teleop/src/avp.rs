@@ -182,28 +182,37 @@ pub fn head_to_wire(head: &Isometry3<f64>) -> pb::Matrix4x4 {
 
 fn hand(h: Option<&pb::Hand>, side: &'static str) -> Result<Option<HandPose>, AvpError> {
     let Some(h) = h else { return Ok(None) };
-    let Some(wrist) = h.wrist_matrix.as_ref().filter(|m| !is_zero(m)) else { return Ok(None) };
+    let (w_what, j_what) = match side {
+        "left" => ("left wrist", "left skeleton joint"),
+        _ => ("right wrist", "right skeleton joint"),
+    };
+    // The wrist is checked even when the skeleton is empty: a broken matrix is refused, not
+    // taken for "not tracked".
+    let wrist = match h.wrist_matrix.as_ref().filter(|m| !is_zero(m)) {
+        None => None,
+        Some(m) => Some(yup_to_zup() * rigid(m, w_what)?),
+    };
     let joints = h.skeleton.as_ref().map_or(&[][..], |s| &s.joint_matrices[..]);
-    if joints.is_empty() {
-        return Ok(None);
-    }
     let n = joints.len();
-    let ok = n == HAND_JOINTS
+    let ok = n == 0
+        || n == HAND_JOINTS
         || n == HAND_JOINTS + 2
         || (n > HAND_JOINTS + 2 && joints[HAND_JOINTS + 2].m00 == MARKER_HEADER);
     if !ok {
         return Err(AvpError::JointCount { hand: side, n });
     }
-    let (w_what, j_what) = match side {
-        "left" => ("left wrist", "left skeleton joint"),
-        _ => ("right wrist", "right skeleton joint"),
-    };
-    let wrist = yup_to_zup() * rigid(wrist, w_what)?;
+    // Every hand joint (the forearm ones too; not the marker block after them) must be rigid.
     let mut pts = [Point3::origin(); HAND_JOINTS];
-    for (p, m) in pts.iter_mut().zip(joints) {
-        *p = Point3::from(rigid(m, j_what)?.translation.vector);
+    for (i, m) in joints.iter().take(HAND_JOINTS + 2).enumerate() {
+        let p = Point3::from(rigid(m, j_what)?.translation.vector);
+        if let Some(slot) = pts.get_mut(i) {
+            *slot = p;
+        }
     }
-    Ok(Some(HandPose { wrist, joints: pts }))
+    match wrist {
+        Some(wrist) if n > 0 => Ok(Some(HandPose { wrist, joints: pts })),
+        _ => Ok(None),
+    }
 }
 
 /// Decodes and checks one `HandUpdate`: `Ok(None)` for the app's control messages (not
@@ -216,11 +225,7 @@ pub fn decode(u: &pb::HandUpdate) -> Result<Option<Tracking>, AvpError> {
     }
     let head = match u.head.as_ref().filter(|m| !is_zero(m)) {
         None => None,
-        Some(m) => {
-            let rx =
-                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
-            Some(yup_to_zup() * rigid(m, "head")? * rx)
-        }
+        Some(m) => Some(yup_to_zup() * rigid(m, "head")? * head_turn()),
     };
     Ok(Some(Tracking {
         head,
@@ -403,6 +408,21 @@ impl Headset {
     /// The stream's frame rate (Hz), averaged over recent frames.
     pub fn rate(&self) -> f64 {
         self.interval.map_or(0.0, |i| if i > 0.0 { 1.0 / i } else { 0.0 })
+    }
+
+    /// Disables (an e-stop from any source, or a stalled stream): nothing walks and the arms go
+    /// home until the operator makes the enable gesture again, which also recalibrates.
+    pub fn disable(&mut self) {
+        self.enabled = false;
+        self.clutch = None;
+        // Pinches held through the disable do not count: they must open and close again.
+        self.both_pinch = Held { since: Some(f64::NEG_INFINITY), fired: true };
+        self.intent = Intent::default();
+    }
+
+    /// Whether the operator has it enabled.
+    pub fn enabled(&self) -> bool {
+        self.enabled
     }
 
     /// Takes an e-stop request (true once per e-stop gesture).

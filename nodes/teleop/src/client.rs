@@ -1,21 +1,26 @@
 //! The Apple Vision Pro gRPC client: a thread with its own single-threaded tokio runtime that
-//! connects to the headset (`handtracking.HandTrackingService/StreamHandUpdates`), forwards each
-//! `HandUpdate` with its arrival instant over a bounded channel, wakes the node's poll loop through
-//! a socket, and reconnects with exponential backoff when the connection fails, ends or stalls.
+//! connects to the headset (`handtracking.HandTrackingService/StreamHandUpdates`), queues each
+//! `HandUpdate` with its arrival instant (bounded: when the node lags the oldest frames are
+//! dropped and counted, so the newest gesture is never the one lost), wakes the node's poll loop
+//! through a socket, and reconnects with exponential backoff when the connection fails, ends or
+//! stalls.
 //! It does not decode or judge the updates: that is [`crate::avp::Headset`], in the node's loop.
 
+use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::avp::pb::{HandUpdate, hand_tracking_service_client::HandTrackingServiceClient};
 
-/// Updates buffered between the client thread and the node (about 0.7 s at 90 Hz); more are
-/// dropped and counted.
+/// Updates buffered between the client thread and the node (about 0.7 s at 90 Hz); beyond it
+/// the oldest are dropped and counted.
 const QUEUE: usize = 64;
+
+/// The queue between the thread and the node.
+type Queue = Arc<Mutex<VecDeque<(HandUpdate, Instant)>>>;
 
 /// Counters shared with the client thread.
 #[derive(Debug, Default)]
@@ -28,15 +33,17 @@ pub struct ClientStats {
     pub failures: AtomicU64,
     /// Updates received.
     pub received: AtomicU64,
-    /// Updates dropped because the node did not keep up.
+    /// Updates dropped (the oldest) because the node did not keep up.
     pub dropped: AtomicU64,
 }
 
 /// The node's end of the client.
 pub struct AvpClient {
-    rx: Receiver<(HandUpdate, Instant)>,
+    queue: Queue,
     wake: mio::net::UnixStream,
     stats: Arc<ClientStats>,
+    /// Dropping the client ends the thread at its next update.
+    _alive: Arc<()>,
 }
 
 impl AvpClient {
@@ -44,7 +51,9 @@ impl AvpClient {
     /// start at `backoff[0]` s and double up to `backoff[1]`; a stream silent for `stall` s is
     /// dropped and reconnected.
     pub fn spawn(address: String, backoff: [f64; 2], stall: f64) -> std::io::Result<AvpClient> {
-        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
+        let queue: Queue = Arc::new(Mutex::new(VecDeque::with_capacity(QUEUE + 1)));
+        let alive = Arc::new(());
+        let (thread_queue, thread_alive) = (queue.clone(), Arc::downgrade(&alive));
         let (wake_tx, wake_rx) = UnixStream::pair()?;
         wake_tx.set_nonblocking(true)?;
         wake_rx.set_nonblocking(true)?;
@@ -52,9 +61,10 @@ impl AvpClient {
         let thread_stats = stats.clone();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         std::thread::Builder::new().name("avp-client".into()).spawn(move || {
-            rt.block_on(run(address, backoff, stall, tx, wake_tx, thread_stats));
+            let link = Link { queue: thread_queue, alive: thread_alive, wake: wake_tx };
+            rt.block_on(run(address, backoff, stall, link, thread_stats));
         })?;
-        Ok(AvpClient { rx, wake: mio::net::UnixStream::from_std(wake_rx), stats })
+        Ok(AvpClient { queue, wake: mio::net::UnixStream::from_std(wake_rx), stats, _alive: alive })
     }
 
     /// The socket that becomes readable when updates arrive: register it with the node's waiter.
@@ -64,15 +74,14 @@ impl AvpClient {
 
     /// The next update, if any (drains the wake socket when empty).
     pub fn try_recv(&mut self) -> Option<(HandUpdate, Instant)> {
-        match self.rx.try_recv() {
-            Ok(u) => Some(u),
-            Err(_) => {
-                let mut buf = [0u8; 256];
-                while matches!(self.wake.read(&mut buf), Ok(n) if n > 0) {}
-                // An update may have come between the empty channel and the drained socket.
-                self.rx.try_recv().ok()
-            }
+        let pop = |q: &Queue| q.lock().ok().and_then(|mut q| q.pop_front());
+        if let Some(u) = pop(&self.queue) {
+            return Some(u);
         }
+        let mut buf = [0u8; 256];
+        while matches!(self.wake.read(&mut buf), Ok(n) if n > 0) {}
+        // An update may have come between the empty queue and the drained socket.
+        pop(&self.queue)
     }
 
     /// The shared counters.
@@ -81,21 +90,31 @@ impl AvpClient {
     }
 }
 
+/// The thread's end of the queue.
+struct Link {
+    queue: Queue,
+    alive: std::sync::Weak<()>,
+    wake: UnixStream,
+}
+
 async fn run(
     address: String,
     backoff: [f64; 2],
     stall: f64,
-    tx: SyncSender<(HandUpdate, Instant)>,
-    mut wake: UnixStream,
+    mut link: Link,
     stats: Arc<ClientStats>,
 ) {
     let mut wait = backoff[0];
     loop {
-        match stream(&address, stall, &tx, &mut wake, &stats).await {
+        let result = stream(&address, stall, &mut link, &stats).await;
+        // A connection that worked starts the backoff over, however it ended.
+        if stats.connected.load(Ordering::Relaxed) {
+            wait = backoff[0];
+        }
+        match result {
             Ok(Flow::NodeGone) => return,
             Ok(Flow::Ended) => {
                 tracing::warn!(%address, "headset stream ended or stalled; reconnecting");
-                wait = backoff[0];
             }
             Err(e) => {
                 tracing::debug!(%address, error = %e, "headset connection failed");
@@ -118,8 +137,7 @@ enum Flow {
 async fn stream(
     address: &str,
     stall: f64,
-    tx: &SyncSender<(HandUpdate, Instant)>,
-    wake: &mut UnixStream,
+    link: &mut Link,
     stats: &ClientStats,
 ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
     let endpoint = tonic::transport::Endpoint::from_shared(address.to_string())?
@@ -135,15 +153,17 @@ async fn stream(
         let Ok(msg) = next else { return Ok(Flow::Ended) };
         let Some(msg) = msg? else { return Ok(Flow::Ended) };
         stats.received.fetch_add(1, Ordering::Relaxed);
-        match tx.try_send((msg, Instant::now())) {
-            Ok(()) => {
-                // A full socket means the node has wake-ups pending already.
-                let _ = wake.write(&[1]);
-            }
-            Err(TrySendError::Full(_)) => {
-                stats.dropped.fetch_add(1, Ordering::Relaxed);
-            }
-            Err(TrySendError::Disconnected(_)) => return Ok(Flow::NodeGone),
+        if link.alive.upgrade().is_none() {
+            return Ok(Flow::NodeGone);
         }
+        let Ok(mut q) = link.queue.lock() else { return Ok(Flow::NodeGone) };
+        q.push_back((msg, Instant::now()));
+        if q.len() > QUEUE {
+            q.pop_front();
+            stats.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        drop(q);
+        // A full socket means the node has wake-ups pending already.
+        let _ = link.wake.write(&[1]);
     }
 }

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Read;
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Duration;
 
 use serde::Deserialize;
@@ -22,6 +22,8 @@ use rpl_runtime::config::{KeyError, Validate};
 const EV_SYN: u16 = 0;
 const EV_KEY: u16 = 1;
 const EV_ABS: u16 = 3;
+/// `SYN_REPORT`: the end of one report.
+const SYN_REPORT: u16 = 0;
 /// `SYN_DROPPED`: the kernel's buffer overran; the state must be re-read.
 const SYN_DROPPED: u16 = 3;
 /// Bytes of one `struct input_event` on 64-bit Linux (timeval 16, type 2, code 2, value 4).
@@ -161,7 +163,7 @@ impl GamepadConfig {
 pub struct GamepadCounts {
     /// Events applied.
     pub events: u64,
-    /// Kernel buffer overruns (`SYN_DROPPED`): the held buttons are released.
+    /// Kernel buffer overruns (`SYN_DROPPED`): sticks centred, buttons released.
     pub dropped: u64,
     /// E-stops pressed.
     pub estops: u64,
@@ -174,29 +176,36 @@ pub struct Gamepad {
     keys: Vec<(u16, u16)>,
     estop_code: u16,
     deadman: Option<(u16, bool)>,
+    /// After a kernel overrun: events are ignored up to the next `SYN_REPORT`.
+    resync: bool,
     held: u16,
     estop: bool,
     counts: GamepadCounts,
 }
 
 impl Gamepad {
-    /// A pad for a validated `cfg`.
-    pub fn new(cfg: &GamepadConfig) -> Gamepad {
-        let axes = AXES.map(|a| (cfg.axes[a], 0.0));
+    /// A pad for `cfg` (checked here too: a config error names the key).
+    pub fn new(cfg: &GamepadConfig) -> Result<Gamepad, KeyError> {
+        cfg.validate()?;
+        let axis = |a: &str| cfg.axes.get(a).copied().ok_or_else(|| KeyError::new(a, "missing"));
+        let axes = [(axis("lx")?, 0.0), (axis("ly")?, 0.0), (axis("rx")?, 0.0)];
+        let estop_code =
+            *cfg.buttons.get("estop").ok_or_else(|| KeyError::new("buttons.estop", "missing"))?;
         let keys = cfg
             .buttons
             .iter()
             .filter_map(|(name, code)| crate::button(name).map(|bit| (*code, bit)))
             .collect();
-        Gamepad {
+        Ok(Gamepad {
             axes,
             keys,
-            estop_code: cfg.buttons["estop"],
+            estop_code,
             deadman: cfg.deadman.map(|c| (c, false)),
+            resync: false,
             held: 0,
             estop: false,
             counts: GamepadCounts::default(),
-        }
+        })
     }
 
     /// Counters.
@@ -206,6 +215,21 @@ impl Gamepad {
 
     /// Applies one event.
     pub fn on_event(&mut self, e: &InputEvent) {
+        if e.kind == EV_SYN && e.code == SYN_DROPPED {
+            // Lost events: a release or a stick's return may be among them. Let go of
+            // everything and ignore the rest of this report; the pad's next changes rebuild
+            // the state (a stick must move, a button be pressed again).
+            self.release();
+            self.resync = true;
+            self.counts.dropped += 1;
+            return;
+        }
+        if self.resync {
+            if e.kind == EV_SYN && e.code == SYN_REPORT {
+                self.resync = false;
+            }
+            return;
+        }
         match e.kind {
             EV_ABS => {
                 for (ax, v) in &mut self.axes {
@@ -230,18 +254,20 @@ impl Gamepad {
                     }
                 }
             }
-            EV_SYN if e.code == SYN_DROPPED => {
-                // Lost events: a release may be among them; let go of everything (the axes get
-                // their next report soon; a held button must be pressed again).
-                self.held = 0;
-                if let Some((_, held)) = &mut self.deadman {
-                    *held = false;
-                }
-                self.counts.dropped += 1;
-            }
             _ => return,
         }
         self.counts.events += 1;
+    }
+
+    /// Sticks centred, buttons and the dead-man released.
+    fn release(&mut self) {
+        for (_, v) in &mut self.axes {
+            *v = 0.0;
+        }
+        self.held = 0;
+        if let Some((_, held)) = &mut self.deadman {
+            *held = false;
+        }
     }
 
     /// The reading as the robot's remote would give it (sticks centred while a configured
@@ -261,13 +287,8 @@ impl Gamepad {
 
     /// The device went away: sticks centred, buttons released.
     pub fn disconnected(&mut self) {
-        for (_, v) in &mut self.axes {
-            *v = 0.0;
-        }
-        self.held = 0;
-        if let Some((_, held)) = &mut self.deadman {
-            *held = false;
-        }
+        self.release();
+        self.resync = false;
     }
 }
 
@@ -298,11 +319,10 @@ pub fn spawn_reader(device: String, reopen: f64) -> std::io::Result<Receiver<Pad
 }
 
 /// Reads one opening of the device to its end; `Err` when the node dropped the receiver.
+/// Sends block when the node lags (nothing is dropped here; the kernel's own buffer then
+/// overruns, which the pad handles as `SYN_DROPPED`).
 fn read_device(device: &str, tx: &SyncSender<PadMsg>) -> Result<(), ()> {
-    let send = |m: PadMsg| match tx.try_send(m) {
-        Ok(()) | Err(TrySendError::Full(_)) => Ok(()),
-        Err(TrySendError::Disconnected(_)) => Err(()),
-    };
+    let send = |m: PadMsg| tx.send(m).map_err(|_| ());
     let Ok(mut f) = std::fs::File::open(device) else {
         return send(PadMsg::Disconnected);
     };

@@ -1,10 +1,10 @@
 //! Inverse kinematics of a G1 arm from the robot's URDF: a 7-joint serial chain from a base link
 //! (the torso) to a tip link (the wrist), forward kinematics, and a Levenberg-Marquardt solver
 //! with joint limits: damping grows with the error (Sugihara's error-damped least squares), so
-//! unreachable targets converge to the nearest pose instead of oscillating, and a small posture
-//! term pulls the arm's redundant degree of freedom toward a rest pose, so it does not drift
-//! from solve to solve. No allocation per solve (fixed-size matrices); the result is always
-//! within the limits and finite.
+//! unreachable targets converge to the nearest pose instead of oscillating, and a posture step
+//! in the task's null space pulls the arm's redundant degree of freedom toward a rest pose, so it
+//! does not drift from solve to solve (without biasing the reached pose). No allocation per
+//! solve (fixed-size matrices); the result is always within the limits and finite.
 //!
 //! Not here: collision avoidance between the arms and the body, the waist joints (the chain starts
 //! at the torso, which the locomotion policy moves).
@@ -85,7 +85,7 @@ pub struct IkOptions {
     pub max_iters: usize,
     /// Damping floor (lambda) of the least squares; the error adds to it.
     pub damping: f64,
-    /// Weight of the pull toward the rest pose (per rad^2).
+    /// Fraction of the way toward the rest pose moved per iteration in the task's null space.
     pub posture: f64,
     /// Weight of the orientation error (m per rad).
     pub rot_weight: f64,
@@ -102,7 +102,7 @@ impl Default for IkOptions {
         IkOptions {
             max_iters: 50,
             damping: 1e-3,
-            posture: 1e-4,
+            posture: 0.05,
             rot_weight: 0.3,
             max_step: 0.3,
             tol_pos: 1e-3,
@@ -259,16 +259,28 @@ impl Chain {
                 row *= opt.rot_weight;
             }
             // (J^T J + (E + lambda^2 + mu) I) dq = J^T e + mu (rest - q), E = |e|^2 / 2.
-            let damp = 0.5 * e.norm_squared() + lambda2 + opt.posture;
-            let h = jac.transpose() * jac + SMatrix::<f64, ARM_DOF, ARM_DOF>::identity() * damp;
-            let g = jac.transpose() * e + (rest - SVector::from(*q)) * opt.posture;
-            let Some(chol) = h.cholesky() else {
+            // The task step: (J^T J + (E + lambda^2) I) dq = J^T e, E = |e|^2 / 2.
+            let damp = 0.5 * e.norm_squared() + lambda2;
+            let eye = SMatrix::<f64, ARM_DOF, ARM_DOF>::identity();
+            let h = jac.transpose() * jac + eye * damp;
+            let jjt = jac * jac.transpose() + SMatrix::<f64, 6, 6>::identity() * lambda2;
+            let (Some(chol), Some(chol6)) = (h.cholesky(), jjt.cholesky()) else {
                 return Ok(IkResult { pos_err: ep.norm(), rot_err: er.norm(), iters });
             };
-            let mut dq = chol.solve(&g);
+            // The posture step toward `rest`, projected into the task's null space
+            // (N = I - J^T (J J^T + lambda^2)^-1 J), so it moves only the redundant freedom and
+            // does not bias the reached pose.
+            let null = eye - jac.transpose() * chol6.solve(&jac);
+            let posture = null * (rest - SVector::from(*q)) * opt.posture;
+            let mut dq = chol.solve(&(jac.transpose() * e)) + posture;
             let n = dq.norm();
             if n > opt.max_step {
                 dq *= opt.max_step / n;
+            }
+            if dq.iter().any(|v| !v.is_finite()) {
+                // Cannot happen for finite input (the system is positive definite); never let a
+                // non-finite step through.
+                return Ok(IkResult { pos_err: ep.norm(), rot_err: er.norm(), iters });
             }
             for (qi, d) in q.iter_mut().zip(dq.iter()) {
                 *qi += d;

@@ -26,6 +26,7 @@ pub mod client;
 pub mod gamepad;
 pub mod ik;
 pub mod relay;
+pub mod terminal;
 
 use rpl_msgs::rpl_msgs::{LocomotionCommand, WirelessRemote};
 use rpl_runtime::config::{KeyError, Validate};
@@ -219,6 +220,13 @@ impl Teleop {
         if a <= d { 0.0 } else { x.signum() * (a - d) / (1.0 - d) }
     }
 
+    /// Forward, left, turn-left deflections in [-1, 1] at `t`: shaped and scaled to velocities.
+    fn set_sticks(&mut self, sticks: [f32; 3], t: f64) {
+        let [fx, fy, fw] = sticks.map(|v| self.shape(v));
+        let vx = if fx >= 0.0 { fx * self.cfg.vx_forward } else { fx * self.cfg.vx_backward };
+        self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
+    }
+
     /// A remote reading at time `t` (s).
     pub fn on_remote(&mut self, r: &WirelessRemote, t: f64) {
         if ![r.lx, r.ly, r.rx].iter().all(|v| v.is_finite()) {
@@ -244,9 +252,7 @@ impl Teleop {
             self.height = (self.height - step).max(lo);
         }
         // Stick up is forward, left is +y and +yaw.
-        let (fx, fy, fw) = (self.shape(r.ly), self.shape(-r.lx), self.shape(-r.rx));
-        let vx = if fx >= 0.0 { fx * self.cfg.vx_forward } else { fx * self.cfg.vx_backward };
-        self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
+        self.set_sticks([r.ly, -r.lx, -r.rx], t);
     }
 
     /// A level-based reading at time `t` (s), as the headset gives it: `sticks` (forward, left,
@@ -260,9 +266,7 @@ impl Teleop {
         self.counts.inputs += 1;
         self.enabled = enabled;
         self.walking = enabled && walking;
-        let [fx, fy, fw] = sticks.map(|v| self.shape(v));
-        let vx = if fx >= 0.0 { fx * self.cfg.vx_forward } else { fx * self.cfg.vx_backward };
-        self.sticks = Some((t, [vx, fy * self.cfg.vy_max, fw * self.cfg.yaw_rate_max]));
+        self.set_sticks(sticks, t);
     }
 
     /// Disables (as the enable button would): the command eases to a stop, then stance, until
@@ -277,9 +281,15 @@ impl Teleop {
         self.enabled && self.sticks.is_some_and(|(at, _)| t - at <= self.cfg.input_timeout)
     }
 
-    /// Whether the commanded velocity is zero (a source can take over without a jump).
+    /// Whether the commanded velocity is zero (a source can hand over without a jump).
     pub fn at_rest(&self) -> bool {
         self.v.iter().all(|v| *v == 0.0)
+    }
+
+    /// Taking control: the commanded velocity starts from zero (where the previous source left
+    /// it) and ramps to this source's input under the acceleration limits.
+    pub fn take_over(&mut self) {
+        self.v = [0.0; 3];
     }
 
     /// The command at time `t` (s): the target velocity through the acceleration limits.
@@ -290,7 +300,7 @@ impl Teleop {
         if self.sticks.is_some() && fresh.is_none() {
             self.counts.stale += 1;
             // A stalled source is disabled: when its input returns, nothing walks until the
-            // operator enables again (a level source, the headset, sends its enable each frame).
+            // operator enables again (for the headset the relay disables its gestures too).
             self.disable();
         }
         let target = match fresh {
@@ -376,7 +386,8 @@ pub const MAX_SOURCES: usize = 4;
 
 /// Several sources, each with its own [`Teleop`] core, in priority order: the command comes
 /// from the first active source (enabled, input fresh); control moves to another source only while the current one's
-/// command is at rest (zero velocity), so a hand-over never jumps the velocity.
+/// command is at rest (zero velocity), and the new source's command ramps up from rest, so a
+/// hand-over never jumps the velocity.
 pub struct Mux {
     cores: Vec<Teleop>,
     current: usize,
@@ -411,7 +422,10 @@ impl Mux {
             && w != self.current
             && self.cores[self.current].at_rest()
         {
+            // The incoming source may have been ramping on its own: it starts from rest.
             self.current = w;
+            self.cores[w].take_over();
+            self.out[w] = self.cores[w].command(t);
         }
         self.out[self.current].clone()
     }

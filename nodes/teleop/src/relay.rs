@@ -32,8 +32,23 @@ pub struct Output {
     pub locomotion: LocomotionCommand,
     /// Upper-body targets (the 14 arm joints), once the headset has been enabled.
     pub upper_body: Option<UpperBodyCommand>,
-    /// An e-stop was asked for since the last tick, by this source.
+    /// An e-stop asked for by this source within the last [`ESTOP_REPEAT`] s: the node sends
+    /// the bridge's e-stop request on every such tick (repeats are harmless, a lost one is not).
     pub estop: Option<Source>,
+}
+
+/// Seconds an e-stop request keeps being sent after it was asked for.
+pub const ESTOP_REPEAT: f64 = 0.5;
+
+/// A relay that cannot be built.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RelayError {
+    /// No sources, too many, or one twice.
+    #[error("node.sources: needs 1 to {max} different sources, got {got:?}", max = crate::MAX_SOURCES)]
+    Sources {
+        /// The sources given.
+        got: Vec<Source>,
+    },
 }
 
 /// The relay core.
@@ -51,7 +66,12 @@ pub struct Relay {
     /// The newest frame's wrists and time, solved at the next tick (IK once per output, not per
     /// frame: the stream may be faster than the command rate).
     wrists: Option<([Option<nalgebra::Isometry3<f64>>; 2], f64)>,
+    /// An e-stop asked for but not yet seen by a tick.
     estop: Option<Source>,
+    /// The e-stop being sent, and until when.
+    estop_until: Option<(Source, f64)>,
+    input_timeout: f64,
+    joint_indices: Vec<u8>,
 }
 
 impl Relay {
@@ -62,7 +82,7 @@ impl Relay {
         teleop: &TeleopConfig,
         headset: Option<Headset>,
         arms: Option<Arms>,
-    ) -> Relay {
+    ) -> Result<Relay, RelayError> {
         Relay::with_gamepad(sources, teleop, headset, arms, None)
     }
 
@@ -73,9 +93,17 @@ impl Relay {
         headset: Option<Headset>,
         arms: Option<Arms>,
         gamepad: Option<Gamepad>,
-    ) -> Relay {
+    ) -> Result<Relay, RelayError> {
+        let twice = sources.iter().enumerate().any(|(i, s)| sources[..i].contains(s));
+        if sources.is_empty() || sources.len() > crate::MAX_SOURCES || twice {
+            return Err(RelayError::Sources { got: sources.to_vec() });
+        }
         let cores = sources.iter().map(|_| Teleop::new(teleop.clone())).collect();
-        Relay {
+        let joint_indices = ARM_MOTORS
+            .iter()
+            .flat_map(|first| (0..ARM_DOF as u8).map(move |k| first + k))
+            .collect();
+        Ok(Relay {
             sources: sources.to_vec(),
             mux: Mux::new(cores),
             headset,
@@ -87,7 +115,10 @@ impl Relay {
             arms_engaged: false,
             wrists: None,
             estop: None,
-        }
+            estop_until: None,
+            input_timeout: teleop.input_timeout,
+            joint_indices,
+        })
     }
 
     fn index(&self, s: Source) -> Option<usize> {
@@ -149,8 +180,15 @@ impl Relay {
         self.keyboard_open = false;
     }
 
-    /// A robot state at `t` (s): the remote reading, and the keyboard's pace.
-    pub fn on_state(&mut self, remote: &WirelessRemote, t: f64) {
+    /// A robot state at `t` (s): the remote reading, the measured joints `q` (motor order; until
+    /// the headset is first enabled the arm targets start from where the arms are, so the first
+    /// upper-body command does not jump), and the keyboard's and pad's pace.
+    pub fn on_state(&mut self, remote: &WirelessRemote, q: &[f32], t: f64) {
+        if let Some(a) = self.arms.as_mut()
+            && !self.arms_engaged
+        {
+            a.seed(q);
+        }
         if let Some(i) = self.index(Source::Remote) {
             self.mux.core(i).on_remote(remote, t);
         }
@@ -191,14 +229,32 @@ impl Relay {
         Ok(())
     }
 
-    /// The outputs at `t` (s). After an e-stop from any source every source is disabled: once
-    /// the bridge is back, nothing walks until an operator enables again.
+    /// The outputs at `t` (s). After an e-stop from any source every source is disabled (the
+    /// headset too): once the bridge is back, nothing walks until an operator enables again. A
+    /// headset silent for `input_timeout` is disabled the same way.
     pub fn tick(&mut self, t: f64) -> Output {
-        if self.estop.is_some() {
+        if let Some(src) = self.estop.take() {
             for i in 0..self.sources.len() {
                 self.mux.core(i).disable();
             }
+            if let Some(h) = self.headset.as_mut() {
+                h.disable();
+            }
+            self.estop_until = Some((src, t + ESTOP_REPEAT));
         }
+        if let Some(h) = self.headset.as_mut()
+            && h.enabled()
+            && h.last_frame().is_none_or(|f| t - f > self.input_timeout)
+        {
+            h.disable();
+        }
+        let estop = match self.estop_until {
+            Some((src, until)) if t <= until => Some(src),
+            _ => {
+                self.estop_until = None;
+                None
+            }
+        };
         let locomotion = self.mux.command(t);
         let upper_body = match self.arms.as_mut() {
             Some(a) if self.arms_engaged => {
@@ -206,18 +262,14 @@ impl Relay {
                     a.on_wrists(&w, at);
                 }
                 let q = a.targets(t);
-                let mut joint_indices = Vec::with_capacity(2 * ARM_DOF);
-                for first in ARM_MOTORS {
-                    joint_indices.extend((0..ARM_DOF as u8).map(|k| first + k));
-                }
                 Some(UpperBodyCommand {
-                    joint_indices,
+                    joint_indices: self.joint_indices.clone(),
                     q: q.iter().map(|v| *v as f32).collect(),
                     ..UpperBodyCommand::default()
                 })
             }
             _ => None,
         };
-        Output { locomotion, upper_body, estop: self.estop.take() }
+        Output { locomotion, upper_body, estop }
     }
 }

@@ -10,6 +10,7 @@ use rpl_teleop::arms::{Arms, ArmsConfig};
 use rpl_teleop::avp::{
     AvpConfig, AvpError, Headset, Shape, decode, head_to_wire, pb, synthetic_hand,
 };
+use rpl_teleop::relay::{ESTOP_REPEAT, Relay, Source};
 
 mod common;
 use common::teleop;
@@ -142,12 +143,28 @@ fn malformed_frames_are_refused_counted_and_change_nothing() {
         [9]
     .m13 = f32::INFINITY;
     cases.push((joint, AvpError::NonFinite { what: "right skeleton joint" }));
+    let mut nan_wrist_no_skeleton = good.clone();
+    let lh = nan_wrist_no_skeleton.left_hand.as_mut().expect("left");
+    lh.skeleton = None;
+    lh.wrist_matrix.as_mut().expect("wrist").m13 = f32::NAN;
+    cases.push((nan_wrist_no_skeleton, AvpError::NonFinite { what: "left wrist" }));
+    let mut forearm = good.clone();
+    forearm
+        .left_hand
+        .as_mut()
+        .and_then(|h| h.skeleton.as_mut())
+        .expect("skeleton")
+        .joint_matrices[26]
+        .m00 = 3.0;
+    cases.push((forearm, AvpError::NotRigid { what: "left skeleton joint" }));
+    let frames = h.counts().frames;
     let n = cases.len() as u64;
     for (i, (u, want)) in cases.into_iter().enumerate() {
         assert_eq!(h.on_update(&u, t + 0.01 * i as f64), Err(want));
     }
     assert_eq!(h.counts().refused, n);
     assert_eq!(*h.intent(), before, "refused frames change nothing");
+    assert_eq!(h.counts().frames, frames, "nor count as frames");
     // 25 joints (the older app) and a control message are fine.
     let old = pb::HandUpdate {
         left_hand: Some(synthetic_hand(&wrist(0, z()), Shape::Open, 25)),
@@ -352,6 +369,137 @@ fn sources_hand_over_only_at_rest() {
         mux.command(t);
     }
     assert_eq!(mux.current(), 0);
+    // Back to the remote while it is already moving: the headset stalls (its input goes stale,
+    // it is at rest) while the remote walks with the stick forward; the remote's command takes
+    // over from zero and ramps under the limit, no jump.
+    t += 0.01;
+    mux.core(1).on_remote(&y, t);
+    let mut last = 0.0f32;
+    for k in 0..100 {
+        t += 0.01;
+        if k < 10 {
+            mux.core(0).on_levels([0.0; 3], true, false, t);
+        }
+        mux.core(1).on_remote(&fwd, t);
+        let c = mux.command(t);
+        assert!(c.vx - last <= 1.0 * 0.01 + 1e-5, "no jump at the hand-over: {last} -> {}", c.vx);
+        last = c.vx;
+    }
+    assert_eq!(mux.current(), 1);
+    assert!(last > 0.5, "the remote walks after taking over: {last}");
+}
+
+/// A relay with the headset first, the keyboard second.
+fn relay() -> Relay {
+    let cfg: AvpConfig = config::from_str(AVP, Origin("test".into()), &[]).expect("avp config");
+    let sources = [Source::Avp, Source::Keyboard];
+    Relay::new(&sources, &common::teleop_config(), Some(Headset::new(cfg)), Some(arms()))
+        .expect("relay")
+}
+
+/// Streams `u` into the relay at 90 Hz with 50 Hz ticks for `secs`; returns the last output and
+/// the time after.
+fn relay_stream(
+    r: &mut Relay,
+    u: Option<&pb::HandUpdate>,
+    t0: f64,
+    secs: f64,
+) -> (rpl_teleop::relay::Output, f64) {
+    let mut t = t0;
+    let mut next_tick = t0;
+    let mut out = r.tick(t0);
+    while t < t0 + secs {
+        r.on_state(&WirelessRemote::default(), &[0.0; 29], t);
+        if let Some(u) = u {
+            r.on_headset(u, t).expect("valid");
+        }
+        if t >= next_tick {
+            out = r.tick(t);
+            next_tick += 0.02;
+        }
+        t += 1.0 / 90.0;
+    }
+    (out, t)
+}
+
+fn relay_walking() -> (Relay, f64) {
+    let mut r = relay();
+    let both = update(Some((Shape::Pinch, z())), Some((Shape::Pinch, z())));
+    let open = update(Some((Shape::Open, z())), Some((Shape::Open, z())));
+    let (_, t) = relay_stream(&mut r, Some(&both), 0.0, 0.4);
+    let (_, t) = relay_stream(&mut r, Some(&open), t, 0.1);
+    let drag = update(Some((Shape::Pinch, z())), Some((Shape::Open, z())));
+    let (_, t) = relay_stream(&mut r, Some(&drag), t, 0.05);
+    let drag = update(Some((Shape::Pinch, Vector3::new(0.15, 0.0, 0.0))), Some((Shape::Open, z())));
+    let (o, t) = relay_stream(&mut r, Some(&drag), t, 1.5);
+    assert_eq!(o.locomotion.mode, LocomotionCommand::MODE_WALK);
+    assert!(o.locomotion.vx > 0.7, "walking: {}", o.locomotion.vx);
+    (r, t)
+}
+
+#[test]
+fn a_stalled_headset_stops_and_stays_stopped_until_enabled_again() {
+    let (mut r, t) = relay_walking();
+    // The stream stalls: the robot eases to a stop ...
+    let (o, t) = relay_stream(&mut r, None, t, 2.0);
+    assert_eq!((o.locomotion.mode, o.locomotion.vx), (LocomotionCommand::MODE_STANCE, 0.0));
+    assert!(!r.headset().expect("headset").enabled(), "the stall disabled the headset");
+    // ... and when frames return with the operator still dragging, it does not walk.
+    let drag = update(Some((Shape::Pinch, Vector3::new(0.15, 0.0, 0.0))), Some((Shape::Open, z())));
+    let (o, t) = relay_stream(&mut r, Some(&drag), t, 1.0);
+    assert_eq!((o.locomotion.mode, o.locomotion.vx), (LocomotionCommand::MODE_STANCE, 0.0));
+    // Only the enable gesture brings it back.
+    let both = update(Some((Shape::Pinch, z())), Some((Shape::Pinch, z())));
+    relay_stream(&mut r, Some(&both), t, 0.4);
+    assert!(r.headset().expect("headset").enabled());
+}
+
+#[test]
+fn an_estop_from_another_source_disables_the_headset_and_is_sent_for_a_while() {
+    let (mut r, t) = relay_walking();
+    r.on_key('!');
+    let drag = update(Some((Shape::Pinch, Vector3::new(0.15, 0.0, 0.0))), Some((Shape::Open, z())));
+    let o = r.tick(t);
+    assert_eq!(o.estop, Some(Source::Keyboard));
+    let (o, t2) = relay_stream(&mut r, Some(&drag), t, ESTOP_REPEAT - 0.05);
+    assert_eq!(o.estop, Some(Source::Keyboard), "still sent within {ESTOP_REPEAT} s");
+    let (o, _) = relay_stream(&mut r, Some(&drag), t2, 2.0);
+    assert_eq!(o.estop, None, "then no more");
+    assert!(!r.headset().expect("headset").enabled(), "the headset was disabled");
+    assert_eq!(
+        (o.locomotion.mode, o.locomotion.vx),
+        (LocomotionCommand::MODE_STANCE, 0.0),
+        "the operator still drags, nothing walks"
+    );
+}
+
+#[test]
+fn the_relay_refuses_malformed_frames_and_the_arms_start_where_they_are() {
+    let mut r = relay();
+    // The measured arms are not at the teleop's home: the first upper-body command starts there.
+    let mut q = [0.0f32; 29];
+    q[15..29].copy_from_slice(&[0.5; 14]);
+    r.on_state(&WirelessRemote::default(), &q, 0.0);
+    let both = update(Some((Shape::Pinch, z())), Some((Shape::Pinch, z())));
+    let mut t = 0.0;
+    let mut first = None;
+    while first.is_none() {
+        t += 1.0 / 90.0;
+        r.on_state(&WirelessRemote::default(), &q, t);
+        r.on_headset(&both, t).expect("valid");
+        first = r.tick(t).upper_body;
+    }
+    let first = first.expect("upper body");
+    assert_eq!(first.joint_indices, (15..29).collect::<Vec<u8>>());
+    assert!(
+        first.q.iter().all(|v| (v - 0.5).abs() < 0.1),
+        "continues from the arms: {:?}",
+        first.q
+    );
+    let mut bad = both.clone();
+    bad.head.as_mut().expect("head").m23 = f32::NAN;
+    assert!(r.on_headset(&bad, t + 0.01).is_err());
+    assert_eq!(r.headset().expect("headset").counts().refused, 1);
 }
 
 #[test]
@@ -377,4 +525,13 @@ fn config_errors_name_the_key() {
     .expect("parses");
     let e = Arms::load(cfg, None).err().expect("out of limits");
     assert!(e.to_string().contains("arms.default[0]"), "{e}");
+}
+
+#[test]
+fn relay_sources_are_checked() {
+    let t = common::teleop_config();
+    for bad in [&[][..], &[Source::Remote, Source::Remote][..]] {
+        let e = Relay::new(bad, &t, None, None).err().expect("refused");
+        assert!(e.to_string().contains("node.sources"), "{e}");
+    }
 }

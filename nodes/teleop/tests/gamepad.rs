@@ -54,7 +54,7 @@ fn records_parse_as_the_kernel_writes_them() {
 
 #[test]
 fn sticks_scale_and_count_only_with_the_deadman_held() {
-    let mut p = Gamepad::new(&pad_cfg(&[]));
+    let mut p = Gamepad::new(&pad_cfg(&[])).expect("pad");
     p.on_event(&abs(1, -32768)); // stick fully up (evdev y grows down)
     p.on_event(&abs(0, 32767));
     assert_eq!((p.remote().ly, p.remote().lx), (0.0, 0.0), "dead-man not held");
@@ -65,22 +65,32 @@ fn sticks_scale_and_count_only_with_the_deadman_held() {
     assert!(p.remote().rx.abs() < 1e-4, "centre");
     p.on_event(&key(310, 0));
     assert_eq!(p.remote().ly, 0.0, "released");
-    let mut free = Gamepad::new(&pad_cfg(&["deadman=null"]));
+    let mut free = Gamepad::new(&pad_cfg(&["deadman=null"])).expect("pad");
     free.on_event(&abs(1, 32767));
     assert!((free.remote().ly + 1.0).abs() < 1e-6, "no dead-man configured: stick down");
 }
 
 #[test]
 fn buttons_map_to_the_remotes_and_an_overrun_releases_them() {
-    let mut p = Gamepad::new(&pad_cfg(&[]));
+    let mut p = Gamepad::new(&pad_cfg(&[])).expect("pad");
     p.on_event(&key(307, 1));
     p.on_event(&key(310, 1));
     assert_eq!(p.remote().buttons, rpl_msgs::rpl_msgs::WirelessRemote::BUTTON_X);
     p.on_event(&abs(1, -32768));
+    assert!((p.remote().ly - 1.0).abs() < 1e-6);
     p.on_event(&InputEvent { kind: 0, code: 3, value: 0 }); // SYN_DROPPED
     assert_eq!(p.remote().buttons, 0, "an overrun may have lost a release");
-    assert_eq!(p.remote().ly, 0.0, "the dead-man too");
     assert_eq!(p.counts().dropped, 1);
+    // The rest of the broken report is ignored; the next one counts again.
+    p.on_event(&key(310, 1));
+    p.on_event(&abs(1, -32768));
+    assert_eq!((p.remote().ly, p.remote().buttons), (0.0, 0), "ignored until SYN_REPORT");
+    p.on_event(&InputEvent { kind: 0, code: 0, value: 0 }); // SYN_REPORT
+    p.on_event(&abs(1, 0));
+    assert!(p.remote().ly.abs() < 1e-4, "the stick was centred by the overrun, not left pushed");
+    p.on_event(&key(310, 1));
+    p.on_event(&abs(1, -32768));
+    assert!((p.remote().ly - 1.0).abs() < 1e-6, "after the report: live again");
     assert!(!p.take_estop());
     p.on_event(&key(305, 1));
     assert!(p.take_estop() && !p.take_estop(), "one e-stop per press");
@@ -148,12 +158,13 @@ fn the_reader_follows_the_device_through_unplug_and_replug() {
 #[test]
 fn the_relay_walks_from_the_pad_and_stops_when_it_goes_away() {
     let teleop = common::teleop_config();
-    let pad = Gamepad::new(&pad_cfg(&[]));
-    let mut r = Relay::with_gamepad(&[Source::Gamepad], &teleop, None, None, Some(pad));
+    let pad = Gamepad::new(&pad_cfg(&[])).expect("pad");
+    let mut r =
+        Relay::with_gamepad(&[Source::Gamepad], &teleop, None, None, Some(pad)).expect("relay");
     let mut t = 0.0;
     let tick = |r: &mut Relay, t: &mut f64| {
         *t += 0.002;
-        r.on_state(&Default::default(), *t);
+        r.on_state(&Default::default(), &[0.0; 29], *t);
         r.tick(*t)
     };
     r.on_pad(&PadMsg::Connected);
@@ -200,7 +211,9 @@ fn the_relay_walks_from_the_pad_and_stops_when_it_goes_away() {
     assert!(o.locomotion.vx > 0.3, "walking again: {}", o.locomotion.vx);
     r.on_pad(&PadMsg::Event(key(305, 1)));
     assert_eq!(tick(&mut r, &mut t).estop, Some(Source::Gamepad));
-    assert_eq!(tick(&mut r, &mut t).estop, None);
+    let sent: Vec<bool> = (0..300).map(|_| tick(&mut r, &mut t).estop.is_some()).collect();
+    assert!(sent[..240].iter().all(|s| *s), "repeated for 0.5 s");
+    assert!(!sent[260..].iter().any(|s| *s), "then no more");
     // ... and disables: with the stick still forward the command eases to a stop, then stance.
     for _ in 0..1000 {
         o = tick(&mut r, &mut t);

@@ -22,12 +22,20 @@ fn reachable_targets_are_reached_within_1cm_5deg() {
         let mut worst = (0.0f64, 0.0f64);
         for _ in 0..200 {
             // A target the arm can reach (FK of joints within limits), solved from the last
-            // solution of a nearby pose, as the relay warm-starts at the stream rate.
+            // solution of a nearby pose (within 0.1 rad per joint: several frames of a fast hand
+            // at 90 Hz), as the relay warm-starts at the stream rate, the posture pulling to zero.
             let truth = random_q(&c, &mut rng);
             let target = c.fk(&truth);
-            let mut q = truth.map(|v| v + rng.random_range(-0.3..0.3));
+            let mut q = truth.map(|v| v + rng.random_range(-0.1..0.1));
             c.clamp(&mut q);
-            let r = c.solve(&target, &mut q, &truth, &IkOptions::default()).expect("solve");
+            let r = c
+                .solve(
+                    &target,
+                    &mut q,
+                    &[0.0; ARM_DOF],
+                    &IkOptions { max_iters: 50, ..IkOptions::default() },
+                )
+                .expect("solve");
             let reached = c.fk(&q);
             let dp = (reached.translation.vector - target.translation.vector).norm();
             let dr = reached.rotation.angle_to(&target.rotation);

@@ -61,7 +61,7 @@ fn relay(doc: &serde_yaml_ng::Value, base: &std::path::Path) -> anyhow::Result<R
     let teleop: TeleopConfig = section(doc, "teleop")?;
     let avp: AvpConfig = section(doc, "avp")?;
     let arms = Arms::load(section::<ArmsConfig>(doc, "arms")?, Some(base))?;
-    Ok(Relay::new(&[Source::Avp], &teleop, Some(Headset::new(avp)), Some(arms)))
+    Ok(Relay::new(&[Source::Avp], &teleop, Some(Headset::new(avp)), Some(arms))?)
 }
 
 /// The scripted operator at script time `t` (Z up, facing +x): both pinches for 0.6 s, then a

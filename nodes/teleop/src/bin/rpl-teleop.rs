@@ -140,6 +140,22 @@ impl Validate for File {
     }
 }
 
+/// The relay for `file` (the arms' URDF relative to `base`).
+fn build(file: &File, base: Option<&std::path::Path>) -> anyhow::Result<Relay> {
+    let arms = match file.arms.clone() {
+        Some(a) => Some(Arms::load(a, base).context("arms")?),
+        None => None,
+    };
+    let headset = file.avp.clone().map(Headset::new);
+    let pad = match &file.gamepad {
+        Some(g) => {
+            Some(Gamepad::new(g).map_err(|e| anyhow::anyhow!("gamepad.{}: {}", e.key, e.message))?)
+        }
+        None => None,
+    };
+    Ok(Relay::with_gamepad(&file.node.sources, &file.teleop, headset, arms, pad)?)
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let Some(config_path) = args.common.config.clone() else {
@@ -147,22 +163,19 @@ fn main() -> anyhow::Result<()> {
     };
     let mut file: File = args.common.load_config(None)?;
     if args.keyboard {
-        for s in &mut file.node.sources {
-            if *s == Source::Remote {
-                *s = Source::Keyboard;
-            }
+        // The keyboard stands in for the remote (once, at the remote's priority).
+        let sources = &mut file.node.sources;
+        match sources.iter().position(|s| *s == Source::Remote) {
+            Some(i) if !sources.contains(&Source::Keyboard) => sources[i] = Source::Keyboard,
+            Some(i) => drop(sources.remove(i)),
+            None if !sources.contains(&Source::Keyboard) => sources.push(Source::Keyboard),
+            None => {}
         }
-        if !file.node.sources.contains(&Source::Keyboard) {
-            file.node.sources.push(Source::Keyboard);
-        }
+        file.validate()
+            .map_err(|e| anyhow::anyhow!("with --keyboard: {}: {}", e.key, e.message))?;
     }
-    let arms = match file.arms.clone() {
-        Some(a) => Some(Arms::load(a, config_path.parent()).context("arms")?),
-        None => None,
-    };
-    let headset = file.avp.clone().map(Headset::new);
-    let pad = file.gamepad.as_ref().map(Gamepad::new);
-    let mut relay = Relay::with_gamepad(&file.node.sources, &file.teleop, headset, arms, pad);
+    let base = config_path.parent().map(std::path::Path::to_path_buf);
+    let mut relay = build(&file, base.as_deref())?;
     let pad_rx = match &file.gamepad {
         Some(g) if file.node.sources.contains(&Source::Gamepad) => {
             Some(rpl_teleop::gamepad::spawn_reader(g.device.clone(), g.reopen)?)
@@ -189,14 +202,18 @@ fn main() -> anyhow::Result<()> {
         _ => None,
     };
     let period = 1.0 / file.node.rate_hz;
-    // Keys arrive from a reader thread (stdin blocks); disconnected when stdin is closed.
-    let keys = file.node.sources.contains(&Source::Keyboard).then(|| {
+    // Keys arrive from a reader thread (stdin blocks); disconnected when stdin is closed. On a
+    // terminal, each key as it is pressed (the terminal is restored when main returns).
+    let keyboard = file.node.sources.contains(&Source::Keyboard);
+    let _key_mode = keyboard.then(rpl_teleop::terminal::KeyMode::enable).flatten();
+    let keys = keyboard.then(|| {
         let (tx, rx) = std::sync::mpsc::channel::<char>();
         std::thread::spawn(move || {
             use std::io::Read;
             for b in std::io::stdin().lock().bytes() {
+                // Ctrl-D (EOT) ends the input on a key-at-a-time terminal, as EOF does.
                 let Ok(b) = b else { break };
-                if tx.send(char::from(b)).is_err() {
+                if b == 0x04 || tx.send(char::from(b)).is_err() {
                     break;
                 }
             }
@@ -209,6 +226,7 @@ fn main() -> anyhow::Result<()> {
     // stream still eases the command to a stop.
     let mut last_state: Option<(f64, Instant)> = None;
     let mut early = 0u64;
+    let mut estopping = false;
     tracing::info!(sources = ?file.node.sources, "teleop running");
     loop {
         let (h, a) = (relay.headset(), relay.arms());
@@ -269,7 +287,15 @@ fn main() -> anyhow::Result<()> {
         let mut latest = None;
         while let Some((s, _)) = state.take() {
             let t = s.header.stamp.as_secs_f64();
-            relay.on_state(&s.remote, t);
+            // State time went back (the sim or the robot restarted): start over, all sources
+            // disabled, so no stale time keeps an old input fresh.
+            if last_state.is_some_and(|(t0, _)| t + 0.5 < t0) {
+                tracing::warn!(t, "robot state time went back: teleop starts over, disabled");
+                relay = build(&file, base.as_deref())?;
+                next = None;
+                last_state = None;
+            }
+            relay.on_state(&s.remote, &s.q, t);
             latest = Some(t);
         }
         if let Some(t) = latest {
@@ -302,12 +328,15 @@ fn main() -> anyhow::Result<()> {
                     reason: format!("teleop: e-stop from {src:?}"),
                     ..BridgeRequest::default()
                 };
-                tracing::warn!(source = ?src, "e-stop requested");
+                if !estopping {
+                    tracing::warn!(source = ?src, "e-stop requested (sent for 0.5 s)");
+                }
                 let req = BridgeRequest { header: stamped(stamp), ..req };
                 if let Err(e) = requests.publish(req) {
                     tracing::error!(error = %e, "e-stop request not sent");
                 }
             }
+            estopping = o.estop.is_some();
             let mut cmd = o.locomotion;
             cmd.header.stamp = stamp;
             if let Err(e) = out.publish(cmd) {
