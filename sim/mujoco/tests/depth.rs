@@ -2,19 +2,17 @@
 //! and the capture stamp, seeded realism, and a PNG of the front and rear views on the course.
 
 use rpl_raycast::{Culling, Scene, View};
-use rpl_runtime::{config, paths};
 use rpl_sim::{
     PdTarget, World,
     depth::{DepthSim, DepthSimConfig, write_png},
-    node::SimNodeConfig,
 };
 
+mod common;
+
 fn world() -> World {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/sim/falcon_g1_29dof.yaml");
-    let cfg: SimNodeConfig =
-        config::load(&path, &["sim.terrain={family: course}".to_string()]).expect("config");
-    World::new(&cfg.sim, &paths::expand(&cfg.sim.model, path.parent())).expect("world")
+    let (cfg, model) =
+        common::sim_config("falcon_g1_29dof.yaml", &["sim.terrain={family: course}"]);
+    World::new(&cfg.sim, &model).expect("world")
 }
 
 fn cameras(extra: &str) -> DepthSimConfig {

@@ -3,10 +3,12 @@
 
 use nalgebra::Isometry3;
 use rand::{Rng, SeedableRng};
-use rpl_runtime::{config, paths};
-use rpl_sim::{World, bodies, node::SimNodeConfig};
+use rpl_runtime::paths;
+use rpl_sim::{World, bodies};
 use rpl_teleop::arms::ARM_MOTORS;
 use rpl_teleop::ik::{ARM_DOF, Chain, IkOptions};
+
+mod common;
 
 const TIPS: [&str; 2] = ["left_wrist_yaw_link", "right_wrist_yaw_link"];
 
@@ -19,10 +21,8 @@ struct Fixture {
 }
 
 fn fixture() -> Fixture {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/sim/falcon_g1_29dof.yaml");
-    let cfg: SimNodeConfig = config::load(&path, &[]).expect("config");
-    let world = World::new(&cfg.sim, &paths::expand(&cfg.sim.model, path.parent())).expect("world");
+    let (cfg, model) = common::sim_config("falcon_g1_29dof.yaml", &[]);
+    let world = World::new(&cfg.sim, &model).expect("world");
     let (meshes, ids) = bodies::visual_meshes(&world, 1).expect("bodies");
     let id = |name: &str| ids[meshes.iter().position(|m| m.name == name).expect(name)];
     let urdf = paths::assets_dir().join("robots/g1_29dof_falcon/g1_29dof.urdf");
