@@ -23,6 +23,7 @@
 pub mod arms;
 pub mod avp;
 pub mod client;
+pub mod file;
 pub mod gamepad;
 pub mod ik;
 pub mod relay;

@@ -51,6 +51,17 @@ pub enum RelayError {
     },
 }
 
+/// Checks a source list: 1 to [`crate::MAX_SOURCES`] sources, none twice.
+pub fn check_sources(sources: &[Source]) -> Result<(), String> {
+    if sources.is_empty() || sources.len() > crate::MAX_SOURCES {
+        return Err(format!("needs 1 to {} sources", crate::MAX_SOURCES));
+    }
+    match sources.iter().enumerate().find(|(i, s)| sources[..*i].contains(s)) {
+        Some((_, s)) => Err(format!("{s:?} is listed twice")),
+        None => Ok(()),
+    }
+}
+
 /// The relay core.
 pub struct Relay {
     sources: Vec<Source>,
@@ -94,8 +105,7 @@ impl Relay {
         arms: Option<Arms>,
         gamepad: Option<Gamepad>,
     ) -> Result<Relay, RelayError> {
-        let twice = sources.iter().enumerate().any(|(i, s)| sources[..i].contains(s));
-        if sources.is_empty() || sources.len() > crate::MAX_SOURCES || twice {
+        if check_sources(sources).is_err() {
             return Err(RelayError::Sources { got: sources.to_vec() });
         }
         let cores = sources.iter().map(|_| Teleop::new(teleop.clone())).collect();

@@ -156,13 +156,14 @@ fn config_errors_name_the_key() {
 }
 
 #[test]
-fn the_shipped_remote_config_is_valid() {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/teleop/g1_remote.yaml");
-    let v: serde_yaml_ng::Value =
-        serde_yaml_ng::from_str(&std::fs::read_to_string(path).expect("file")).expect("yaml");
-    let cfg: TeleopConfig = serde_yaml_ng::from_value(v["teleop"].clone()).expect("teleop section");
-    cfg.validate().expect("valid");
+fn the_shipped_configs_are_valid_and_build_their_relays() {
+    for name in ["g1_remote.yaml", "avp.yaml", "gamepad.yaml"] {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/teleop").join(name);
+        let file: rpl_teleop::file::TeleopFile = config::load(&path, &[]).expect(name);
+        file.teleop.validate().expect("valid");
+        file.relay(path.parent()).expect(name);
+    }
 }
 
 #[test]

@@ -10,7 +10,8 @@
 //!   client to the tick that sends commands made from it, and the process's CPU time per wall
 //!   second.
 //!
-//! Config: the relay's `teleop:`, `avp:` and `arms:` sections (default config/teleop/avp.yaml).
+//! Config: a relay config with the `avp` source and an `arms:` section (default
+//! config/teleop/avp.yaml).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -18,19 +19,17 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Parser;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rpl_runtime::config::{Origin, Validate};
 use rpl_teleop::{
-    TeleopConfig,
-    arms::{Arms, ArmsConfig},
-    avp::{AvpConfig, Headset, Shape, head_to_wire, pb, synthetic_hand},
+    avp::{Shape, head_to_wire, pb, synthetic_hand},
     client::AvpClient,
+    file::TeleopFile,
     relay::{Relay, Source},
 };
 
 #[derive(Parser)]
 #[command(name = "rpl-teleop-bench", about = "Vision Pro frame -> commands latency and CPU")]
 struct Args {
-    /// Relay config with teleop:, avp: and arms: sections.
+    /// Relay config with the avp source and an arms: section.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Seconds of synthetic stream for the core rows.
@@ -48,20 +47,12 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn section<T: serde::de::DeserializeOwned + Validate>(
-    doc: &serde_yaml_ng::Value,
-    key: &str,
-) -> anyhow::Result<T> {
-    let v = doc.get(key).with_context(|| format!("config has no `{key}:` section"))?;
-    let text = serde_yaml_ng::to_string(v)?;
-    Ok(rpl_runtime::config::from_str(&text, Origin(format!("`{key}:`")), &[])?)
-}
-
-fn relay(doc: &serde_yaml_ng::Value, base: &std::path::Path) -> anyhow::Result<Relay> {
-    let teleop: TeleopConfig = section(doc, "teleop")?;
-    let avp: AvpConfig = section(doc, "avp")?;
-    let arms = Arms::load(section::<ArmsConfig>(doc, "arms")?, Some(base))?;
-    Ok(Relay::new(&[Source::Avp], &teleop, Some(Headset::new(avp)), Some(arms))?)
+/// The relay of the config at `path` (its own sources, the headset first in ours).
+fn relay(file: &TeleopFile, path: &std::path::Path) -> anyhow::Result<Relay> {
+    if !file.node.sources.contains(&Source::Avp) || file.arms.is_none() {
+        bail!("{}: the bench needs the avp source and an arms: section", path.display());
+    }
+    Ok(file.relay(path.parent())?)
 }
 
 /// The scripted operator at script time `t` (Z up, facing +x): both pinches for 0.6 s, then a
@@ -107,11 +98,11 @@ fn row(name: &str, v: &mut [f64]) {
 }
 
 fn core(
-    doc: &serde_yaml_ng::Value,
-    base: &std::path::Path,
+    file: &TeleopFile,
+    path: &std::path::Path,
     seconds: f64,
 ) -> anyhow::Result<rpl_teleop::arms::ArmsCounts> {
-    let mut r = relay(doc, base)?;
+    let mut r = relay(file, path)?;
     let frames: Vec<pb::HandUpdate> =
         (0..(seconds * 90.0) as usize).map(|k| frame(k as f64 / 90.0)).collect();
     let (mut per_frame, mut per_tick) = (Vec::new(), Vec::new());
@@ -150,8 +141,8 @@ fn cpu_time() -> Duration {
 }
 
 fn grpc(
-    doc: &serde_yaml_ng::Value,
-    base: &std::path::Path,
+    file: &TeleopFile,
+    path: &std::path::Path,
     seconds: f64,
     script: PathBuf,
 ) -> anyhow::Result<()> {
@@ -167,7 +158,7 @@ fn grpc(
             format!("starting the fake headset {} with {}", script.display(), python.display())
         })?;
     let result = (|| -> anyhow::Result<()> {
-        let mut r = relay(doc, base)?;
+        let mut r = relay(file, path)?;
         let mut client = AvpClient::spawn(format!("http://127.0.0.1:{port}"), [0.1, 0.5], 2.0)?;
         let mut poll = mio::Poll::new()?;
         poll.registry().register(client.wake_source(), mio::Token(0), mio::Interest::READABLE)?;
@@ -224,15 +215,13 @@ fn grpc(
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let path = args.config.unwrap_or_else(|| repo().join("config/teleop/avp.yaml"));
-    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-    let doc: serde_yaml_ng::Value = serde_yaml_ng::from_str(&text)?;
-    let base = path.parent().map(PathBuf::from).unwrap_or_default();
+    let file: TeleopFile = rpl_runtime::config::load(&path, &[])?;
     println!("| stage | p50 (µs) | p99 (µs) | max (µs) | samples |");
     println!("|---|---:|---:|---:|---:|");
-    let ik = core(&doc, &base, args.seconds)?;
+    let ik = core(&file, &path, args.seconds)?;
     if let Some(s) = args.peer {
         let script = args.peer_script.unwrap_or_else(|| repo().join("tests/python/avp_peer.py"));
-        grpc(&doc, &base, s, script)?;
+        grpc(&file, &path, s, script)?;
     }
     println!(
         "\ncore IK: {} solves, {} ended farther than 1 cm / 5 deg (the synthetic wrists keep their \

@@ -9,25 +9,15 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Parser;
 use rpl_msgs::{
     builtin_interfaces::Time,
     rpl_msgs::{BridgeRequest, LocomotionCommand, RobotState, UpperBodyCommand},
+    std_msgs::Header,
 };
-use rpl_runtime::{
-    CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
-    config::{KeyError, Validate},
-};
-use rpl_teleop::{
-    TeleopConfig,
-    arms::{Arms, ArmsConfig},
-    avp::{AvpConfig, Headset},
-    client::AvpClient,
-    gamepad::{Gamepad, GamepadConfig},
-    relay::{Relay, Source},
-};
-use serde::Deserialize;
+use rpl_runtime::{CommonArgs, Qos, RplNode, Wake, config::Validate};
+use rpl_teleop::{client::AvpClient, file::TeleopFile, relay::Source};
 
 #[derive(Parser)]
 #[command(name = "rpl-teleop", version, about = "operator input -> locomotion and arm commands")]
@@ -39,129 +29,12 @@ struct Args {
     common: CommonArgs,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct NodeSection {
-    /// Sources in priority order.
-    #[serde(default = "sources")]
-    sources: Vec<Source>,
-    #[serde(default = "state_topic")]
-    state_topic: String,
-    #[serde(default = "command_topic")]
-    command_topic: String,
-    #[serde(default = "upper_body_topic")]
-    upper_body_topic: String,
-    #[serde(default = "request_topic")]
-    request_topic: String,
-    /// Commands per second of state time.
-    #[serde(default = "rate")]
-    rate_hz: f64,
-}
-
-fn sources() -> Vec<Source> {
-    vec![Source::Remote]
-}
-
-fn state_topic() -> String {
-    "/rpl/state".into()
-}
-
-fn command_topic() -> String {
-    "/rpl/cmd/locomotion".into()
-}
-
-fn upper_body_topic() -> String {
-    "/rpl/cmd/upper_body".into()
-}
-
-fn request_topic() -> String {
-    "/rpl/bridge/request".into()
-}
-
-fn rate() -> f64 {
-    50.0
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct File {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-    teleop: TeleopConfig,
-    #[serde(default)]
-    avp: Option<AvpConfig>,
-    #[serde(default)]
-    arms: Option<ArmsConfig>,
-    #[serde(default)]
-    gamepad: Option<GamepadConfig>,
-    node: NodeSection,
-}
-
-impl Validate for File {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.teleop.validate().map_err(|e| e.under("teleop"))?;
-        if let Some(a) = &self.avp {
-            a.validate().map_err(|e| e.under("avp"))?;
-        }
-        if let Some(a) = &self.arms {
-            a.validate().map_err(|e| e.under("arms"))?;
-        }
-        if let Some(g) = &self.gamepad {
-            g.validate().map_err(|e| e.under("gamepad"))?;
-            g.check_buttons(&self.teleop.buttons)?;
-        }
-        let n = &self.node;
-        if !(n.rate_hz.is_finite() && n.rate_hz > 0.0) {
-            return Err(KeyError::new("node.rate_hz", "must be > 0"));
-        }
-        if n.sources.is_empty() || n.sources.len() > rpl_teleop::MAX_SOURCES {
-            return Err(KeyError::new("node.sources", "needs 1 to 4 sources"));
-        }
-        for (i, s) in n.sources.iter().enumerate() {
-            if n.sources[..i].contains(s) {
-                return Err(KeyError::new("node.sources", format!("{s:?} is listed twice")));
-            }
-        }
-        let avp = n.sources.contains(&Source::Avp);
-        if avp && self.avp.is_none() {
-            return Err(KeyError::new("avp", "the avp source needs an avp: section"));
-        }
-        if n.sources.contains(&Source::Gamepad) && self.gamepad.is_none() {
-            return Err(KeyError::new("gamepad", "the gamepad source needs a gamepad: section"));
-        }
-        if self.arms.is_some() && !avp {
-            return Err(KeyError::new(
-                "arms",
-                "the arms follow the headset: add avp to node.sources",
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// The relay for `file` (the arms' URDF relative to `base`).
-fn build(file: &File, base: Option<&std::path::Path>) -> anyhow::Result<Relay> {
-    let arms = match file.arms.clone() {
-        Some(a) => Some(Arms::load(a, base).context("arms")?),
-        None => None,
-    };
-    let headset = file.avp.clone().map(Headset::new);
-    let pad = match &file.gamepad {
-        Some(g) => {
-            Some(Gamepad::new(g).map_err(|e| anyhow::anyhow!("gamepad.{}: {}", e.key, e.message))?)
-        }
-        None => None,
-    };
-    Ok(Relay::with_gamepad(&file.node.sources, &file.teleop, headset, arms, pad)?)
-}
-
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let Some(config_path) = args.common.config.clone() else {
         bail!("--config FILE is required (e.g. config/teleop/g1_remote.yaml)");
     };
-    let mut file: File = args.common.load_config(None)?;
+    let mut file: TeleopFile = args.common.load_config(None)?;
     if args.keyboard {
         // The keyboard stands in for the remote (once, at the remote's priority).
         let sources = &mut file.node.sources;
@@ -175,7 +48,7 @@ fn main() -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("with --keyboard: {}: {}", e.key, e.message))?;
     }
     let base = config_path.parent().map(std::path::Path::to_path_buf);
-    let mut relay = build(&file, base.as_deref())?;
+    let mut relay = file.relay(base.as_deref())?;
     let pad_rx = match &file.gamepad {
         Some(g) if file.node.sources.contains(&Source::Gamepad) => {
             Some(rpl_teleop::gamepad::spawn_reader(g.device.clone(), g.reopen)?)
@@ -291,7 +164,7 @@ fn main() -> anyhow::Result<()> {
             // disabled, so no stale time keeps an old input fresh.
             if last_state.is_some_and(|(t0, _)| t + 0.5 < t0) {
                 tracing::warn!(t, "robot state time went back: teleop starts over, disabled");
-                relay = build(&file, base.as_deref())?;
+                relay = file.relay(base.as_deref())?;
                 next = None;
                 last_state = None;
             }
@@ -323,15 +196,14 @@ fn main() -> anyhow::Result<()> {
             let o = relay.tick(t);
             let stamp = Time::from_secs_f64(t);
             if let Some(src) = o.estop {
-                let req = BridgeRequest {
-                    request: BridgeRequest::REQUEST_ESTOP,
-                    reason: format!("teleop: e-stop from {src:?}"),
-                    ..BridgeRequest::default()
-                };
                 if !estopping {
                     tracing::warn!(source = ?src, "e-stop requested (sent for 0.5 s)");
                 }
-                let req = BridgeRequest { header: stamped(stamp), ..req };
+                let req = BridgeRequest {
+                    header: Header::new(stamp, ""),
+                    request: BridgeRequest::REQUEST_ESTOP,
+                    reason: format!("teleop: e-stop from {src:?}"),
+                };
                 if let Err(e) = requests.publish(req) {
                     tracing::error!(error = %e, "e-stop request not sent");
                 }
@@ -353,8 +225,4 @@ fn main() -> anyhow::Result<()> {
     }
     node.final_heartbeat("stopped", &[("sent", out.sent()), ("upper_sent", upper.sent())]);
     Ok(())
-}
-
-fn stamped(stamp: Time) -> rpl_msgs::std_msgs::Header {
-    rpl_msgs::std_msgs::Header { stamp, ..Default::default() }
 }
