@@ -216,33 +216,25 @@ impl Arms {
     }
 
     /// The hands at `t` (s): for each usable hand, solve its arm (warm-started from the last
-    /// solution); a hand not usable for longer than `hold` sends its arm home.
+    /// solution). An arm whose hand was not usable for longer than `hold` goes home in
+    /// [`Arms::targets`].
     pub fn on_wrists(&mut self, wrists: &[Option<Isometry3<f64>>; 2], t: f64) {
         for (side, wrist) in wrists.iter().enumerate() {
-            match wrist {
-                Some(delta) => {
-                    let target = self.target(side, delta);
-                    let arm = &mut self.arms[side];
-                    let mut q = arm.goal;
-                    let solved = self.chains[side].solve(&target, &mut q, &arm.home, &self.opt);
-                    if let Ok(r) = solved
-                        && q.iter().all(|v| v.is_finite())
-                    {
-                        self.counts.solves += 1;
-                        if r.pos_err > 0.01 || r.rot_err > 5f64.to_radians() {
-                            self.counts.unreached += 1;
-                        }
-                        arm.goal = q;
-                        arm.seen = Some(t);
-                    }
+            // A hand not given keeps its goal; `targets` sends it home once `hold` has passed.
+            let Some(delta) = wrist else { continue };
+            let target = self.target(side, delta);
+            let arm = &mut self.arms[side];
+            let mut q = arm.goal;
+            let solved = self.chains[side].solve(&target, &mut q, &arm.home, &self.opt);
+            if let Ok(r) = solved
+                && q.iter().all(|v| v.is_finite())
+            {
+                self.counts.solves += 1;
+                if r.pos_err > 0.01 || r.rot_err > 5f64.to_radians() {
+                    self.counts.unreached += 1;
                 }
-                None => {
-                    let arm = &mut self.arms[side];
-                    if arm.seen.is_none_or(|s| t - s > self.cfg.hold) {
-                        arm.goal = arm.home;
-                        arm.seen = None;
-                    }
-                }
+                arm.goal = q;
+                arm.seen = Some(t);
             }
         }
     }
@@ -255,7 +247,7 @@ impl Arms {
         let alpha =
             if self.cfg.smoothing > 0.0 { 1.0 - (-dt / self.cfg.smoothing).exp() } else { 1.0 };
         let step = self.cfg.max_velocity * dt;
-        // A lost hand's hold expires here too, so a stalled stream still sends the arms home.
+        // A lost hand's hold expires here (frames or not: a stalled stream sends the arms home).
         for arm in &mut self.arms {
             if arm.seen.is_some_and(|s| t - s > self.cfg.hold) {
                 arm.goal = arm.home;

@@ -186,11 +186,10 @@ pub struct Gamepad {
 impl Gamepad {
     /// A pad for `cfg` (checked here too: a config error names the key).
     pub fn new(cfg: &GamepadConfig) -> Result<Gamepad, KeyError> {
+        // The checks guarantee every axis and the e-stop button are there.
         cfg.validate()?;
-        let axis = |a: &str| cfg.axes.get(a).copied().ok_or_else(|| KeyError::new(a, "missing"));
-        let axes = [(axis("lx")?, 0.0), (axis("ly")?, 0.0), (axis("rx")?, 0.0)];
-        let estop_code =
-            *cfg.buttons.get("estop").ok_or_else(|| KeyError::new("buttons.estop", "missing"))?;
+        let axes = AXES.map(|a| (cfg.axes[a], 0.0));
+        let estop_code = cfg.buttons["estop"];
         let keys = cfg
             .buttons
             .iter()
