@@ -52,6 +52,22 @@ def run_rpl(*args: str, stdin: str = "", timeout: float = 120) -> str:
     return proc.stdout
 
 
+def echo_to_file(topic: str, typ: str, net: list, path) -> subprocess.Popen:
+    """`rpl topic echo` (command QoS) into the file `path` (a pipe nobody reads until the end
+    would fill up and stall it); read it with `stop_echo`."""
+    p = subprocess.Popen([str(rpl_bin()), "topic", "echo", topic, typ, "--qos", "command", *net],
+                         stdout=open(path, "w"), stderr=subprocess.DEVNULL, text=True)
+    p.path = path
+    return p
+
+
+def stop_echo(p: subprocess.Popen) -> list:
+    """Stops an `echo_to_file` and returns the messages it printed."""
+    p.send_signal(signal.SIGTERM)
+    p.wait(timeout=30)
+    return [json.loads(line) for line in Path(p.path).read_text().splitlines() if line.startswith("{")]
+
+
 def rpl_json_lines(*args: str, stdin: str = "") -> list:
     return [json.loads(line) for line in run_rpl(*args, stdin=stdin).splitlines() if line.strip()]
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
-from conftest import REPO, bin_dir, release_bin_dir, rpl_bin
+from conftest import REPO, bin_dir, echo_to_file, release_bin_dir, stop_echo
 from test_launch import _domains, launch_cmd
 from test_teleop import start_states
 
@@ -40,20 +40,6 @@ def peer(port, script, log):
     return p
 
 
-def echo(topic, typ, net, path):
-    """`rpl topic echo` into a file (a pipe nobody reads would fill up and stall it)."""
-    p = subprocess.Popen([str(rpl_bin()), "topic", "echo", topic, typ, "--qos", "command", *net],
-                         stdout=open(path, "w"), stderr=subprocess.DEVNULL, text=True)
-    p.path = path
-    return p
-
-
-def stop(p):
-    p.send_signal(signal.SIGTERM)
-    p.wait(timeout=30)
-    return [json.loads(line) for line in Path(p.path).read_text().splitlines() if line.startswith("{")]
-
-
 def teleop(tmp_path, port, net):
     log = open(tmp_path / "teleop.log", "w+")
     return subprocess.Popen([str(bin_dir() / "rpl-teleop"), "--config", str(REPO / "config/teleop/avp.yaml"),
@@ -71,8 +57,8 @@ def test_the_relay_follows_a_scripted_headset(tmp_path):
     net = ["--network", "loopback", "--domain-id", str(next(_domains))]
     head = peer(port, "interop", open(tmp_path / "peer.log", "w+"))
     relay = teleop(tmp_path, port, net)
-    loco = echo("/rpl/cmd/locomotion", "rpl_msgs/msg/LocomotionCommand", net, tmp_path / "loco.jsonl")
-    upper = echo("/rpl/cmd/upper_body", "rpl_msgs/msg/UpperBodyCommand", net, tmp_path / "upper.jsonl")
+    loco = echo_to_file("/rpl/cmd/locomotion", "rpl_msgs/msg/LocomotionCommand", net, tmp_path / "loco.jsonl")
+    upper = echo_to_file("/rpl/cmd/upper_body", "rpl_msgs/msg/UpperBodyCommand", net, tmp_path / "upper.jsonl")
     try:
         pub = start_states(11.0, net, tmp_path / "teleop.log")  # then the operator starts
         head.stdin.write("go\n")
@@ -81,7 +67,7 @@ def test_the_relay_follows_a_scripted_headset(tmp_path):
     finally:
         relay.send_signal(signal.SIGTERM)
         relay.wait(timeout=30)
-        cmds, arms = stop(loco), stop(upper)
+        cmds, arms = stop_echo(loco), stop_echo(upper)
         head.kill()
         head.wait()
     log = (tmp_path / "teleop.log").read_text()

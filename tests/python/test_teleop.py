@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import REPO, bin_dir, rpl_bin
+from conftest import REPO, bin_dir, echo_to_file, rpl_bin, stop_echo
 from test_launch import _domains
 
 X, Y = 1 << 10, 1 << 11
@@ -27,15 +27,13 @@ def state(t, buttons=0, ly=0.0):
         "remote": {"buttons": buttons, "lx": 0.0, "ly": ly, "rx": 0.0, "ry": 0.0}})
 
 
-def start(tmp_path, net, *extra, stdin=None):
-    """rpl-teleop with the remote config, and an echo of its commands."""
+def start(tmp_path, net, *extra, stdin=None, config="g1_remote.yaml"):
+    """rpl-teleop with `config/teleop/<config>`, and an echo of its commands."""
     log = open(tmp_path / "teleop.log", "w+")
     teleop = subprocess.Popen([str(bin_dir() / "rpl-teleop"), *extra, "--config",
-                               str(REPO / "config/teleop/g1_remote.yaml"), *net],
+                               str(REPO / "config/teleop" / config), *net],
                               stdin=stdin, stdout=log, stderr=subprocess.STDOUT, text=True)
-    echo = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/cmd/locomotion",
-                             "rpl_msgs/msg/LocomotionCommand", "--qos", "command", *net],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    echo = echo_to_file("/rpl/cmd/locomotion", "rpl_msgs/msg/LocomotionCommand", net, tmp_path / "loco.jsonl")
     return teleop, echo
 
 
@@ -43,9 +41,7 @@ def stop(teleop, echo):
     """Stops both; returns the commands the echo printed."""
     teleop.send_signal(signal.SIGTERM)
     teleop.wait(timeout=30)
-    echo.send_signal(signal.SIGTERM)
-    out, _ = echo.communicate(timeout=30)
-    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return stop_echo(echo)
 
 
 def start_states(seconds, net, log):
@@ -130,16 +126,9 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
     net = ["--network", "loopback", "--domain-id", domain]
     fifo = tmp_path / "event-joystick"
     os.mkfifo(fifo)
-    log = open(tmp_path / "teleop.log", "w+")
-    teleop = subprocess.Popen([str(bin_dir() / "rpl-teleop"), "--config", str(REPO / "config/teleop/gamepad.yaml"),
-                               "--set", f"gamepad.device={fifo}", "--set", "gamepad.reopen=0.1", *net],
-                              stdout=log, stderr=subprocess.STDOUT)
-    echo = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/cmd/locomotion",
-                             "rpl_msgs/msg/LocomotionCommand", "--qos", "command", *net],
-                            stdout=open(tmp_path / "loco.jsonl", "w"), stderr=subprocess.DEVNULL)
-    requests = subprocess.Popen([str(rpl_bin()), "topic", "echo", "/rpl/bridge/request",
-                                 "rpl_msgs/msg/BridgeRequest", "--qos", "command", *net],
-                                stdout=open(tmp_path / "req.jsonl", "w"), stderr=subprocess.DEVNULL)
+    teleop, echo = start(tmp_path, net, "--set", f"gamepad.device={fifo}", "--set", "gamepad.reopen=0.1",
+                         config="gamepad.yaml")
+    requests = echo_to_file("/rpl/bridge/request", "rpl_msgs/msg/BridgeRequest", net, tmp_path / "req.jsonl")
 
     def ev(kind, code, value):
         return struct.pack("@qqHHi", 0, 0, kind, code, value)  # struct input_event, 64-bit
@@ -160,13 +149,8 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
         dev.close()
         assert pub.wait(timeout=60) == 0, pub.stderr.read()
     finally:
-        teleop.send_signal(signal.SIGTERM)
-        teleop.wait(timeout=30)
-        for p in (echo, requests):
-            p.send_signal(signal.SIGTERM)
-            p.wait(timeout=30)
-    cmds = [json.loads(l) for l in (tmp_path / "loco.jsonl").read_text().splitlines() if l.startswith("{")]
-    reqs = [json.loads(l) for l in (tmp_path / "req.jsonl").read_text().splitlines() if l.startswith("{")]
+        cmds = stop(teleop, echo)
+        reqs = stop_echo(requests)
     assert "gamepad connected" in (tmp_path / "teleop.log").read_text()
     walking = [i for i, c in enumerate(cmds) if c["mode"] == 1]
     assert walking and max(cmds[i]["vx"] for i in walking) == pytest.approx(0.8, abs=1e-3), "full stick forward"
