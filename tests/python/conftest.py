@@ -77,6 +77,15 @@ def rpl_types() -> list:
     return run_rpl("msg", "list").split()
 
 
+def recorder(tmp_path, name, topics, net):
+    """A `running` entry for rpl-record of `topics` (`[(topic, type, qos or None)]`) into
+    `<tmp_path>/<name>.mcap`, its config written to `<tmp_path>/<name>.yaml`."""
+    cfg = tmp_path / f"{name}.yaml"
+    lines = [f"    - {{topic: {t}, type: {ty}" + (f", qos: {q}}}" if q else "}") for t, ty, q in topics]
+    cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n" + "\n".join(lines) + "\n")
+    return ([bin_dir() / "rpl-record", "--config", cfg, "--output", tmp_path / f"{name}.mcap", *net], "recording")
+
+
 @contextlib.contextmanager
 def running(tmp_path, nodes, timeout=60):
     """Starts each node of `nodes` ({name: (argv, ready text or None)}) with its output in

@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from conftest import REPO, bin_dir, running
+from conftest import REPO, bin_dir, recorder, running
 from test_launch import _domains, launch
 
 
@@ -81,13 +81,9 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
     into rpl-depth-driver: every frame comes out on /rpl/depth/<camera> with its capture stamp."""
     run_dir, _, msgs = depth_run
     net = ["--domain-id", str(next(_domains)), "--network", "loopback"]
-    rec_cfg = tmp_path / "relayed.yaml"
-    rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
-                       "    - {topic: /rpl/depth/front, type: sensor_msgs/msg/Image, qos: sensor}\n"
-                       "    - {topic: /rpl/depth/rear, type: sensor_msgs/msg/Image, qos: sensor}\n")
     with running(tmp_path, {
-        "recorder": ([bin_dir() / "rpl-record", "--config", rec_cfg, "--output", tmp_path / "relayed.mcap", *net],
-                     "recording"),
+        "recorder": recorder(tmp_path, "relayed", [("/rpl/depth/front", "sensor_msgs/msg/Image", "sensor"),
+                                                   ("/rpl/depth/rear", "sensor_msgs/msg/Image", "sensor")], net),
         "driver": ([bin_dir() / "rpl-depth-driver", "--config", REPO / "config/depth/driver_front_rear.yaml", *net],
                    "depth driver running"),
     }):

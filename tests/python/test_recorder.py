@@ -18,7 +18,7 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import REPO, bin_dir, running
+from conftest import REPO, bin_dir, recorder, running
 from test_launch import _domains, kill_mid_run, launch, read_csv
 
 
@@ -148,13 +148,9 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
     assert len(recorded) == 2 * summary["control_steps"] > 300
     domain = str(next(_domains))
     net = ["--domain-id", domain, "--network", "loopback"]
-    rec_cfg = tmp_path / "actions.yaml"
-    rec_cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n"
-                       "    - {topic: /rpl/action/lower, type: rpl_msgs/msg/JointTargets}\n"
-                       "    - {topic: /rpl/action/upper, type: rpl_msgs/msg/JointTargets}\n")
     with running(tmp_path, {
-        "recorder": ([bin_dir() / "rpl-record", "--config", rec_cfg, "--output", tmp_path / "replayed.mcap", *net],
-                     "recording"),
+        "recorder": recorder(tmp_path, "replayed", [("/rpl/action/lower", "rpl_msgs/msg/JointTargets", None),
+                                                    ("/rpl/action/upper", "rpl_msgs/msg/JointTargets", None)], net),
         "policy": ([bin_dir() / "rpl-policy", "--config", REPO / "config/policies/falcon_g1_29dof.yaml", *net,
                     "--use-sim-time", "--set", "node.command_timing=stamped",
                     "--set", "node.lockstep.wait_for_commands=true"], None),
