@@ -430,17 +430,18 @@ impl Headset {
         std::mem::take(&mut self.estop)
     }
 
-    /// A raw update received at `t` (s): decoded, checked and applied. Malformed updates are
-    /// refused (counted, returned) and change nothing.
-    pub fn on_update(&mut self, u: &pb::HandUpdate, t: f64) -> Result<(), AvpError> {
+    /// A raw update received at `t` (s): decoded, checked and applied; `Ok(false)` for the app's
+    /// control messages (counted, ignored). Malformed updates are refused (counted, returned)
+    /// and change nothing.
+    pub fn on_update(&mut self, u: &pb::HandUpdate, t: f64) -> Result<bool, AvpError> {
         match decode(u) {
             Ok(Some(tr)) => {
                 self.on_tracking(&tr, t);
-                Ok(())
+                Ok(true)
             }
             Ok(None) => {
                 self.counts.control += 1;
-                Ok(())
+                Ok(false)
             }
             Err(e) => {
                 self.counts.refused += 1;

@@ -224,9 +224,7 @@ impl Relay {
         let (Some(h), Some(i)) = (self.headset.as_mut(), i) else {
             return Ok(());
         };
-        let frames = h.counts().frames;
-        h.on_update(u, t)?;
-        if h.counts().frames == frames {
+        if !h.on_update(u, t)? {
             return Ok(()); // a control message
         }
         if h.take_estop() {

@@ -170,12 +170,12 @@ fn malformed_frames_are_refused_counted_and_change_nothing() {
         left_hand: Some(synthetic_hand(&wrist(0, z()), Shape::Open, 25)),
         ..good.clone()
     };
-    assert_eq!(h.on_update(&old, t + 1.0), Ok(()));
+    assert_eq!(h.on_update(&old, t + 1.0), Ok(true));
     let control = pb::HandUpdate {
         head: Some(pb::Matrix4x4 { m00: 888.0, ..Default::default() }),
         ..Default::default()
     };
-    assert_eq!(h.on_update(&control, t + 1.01), Ok(()));
+    assert_eq!(h.on_update(&control, t + 1.01), Ok(false));
     assert_eq!(h.counts().control, 1);
 }
 
