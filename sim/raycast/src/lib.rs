@@ -8,7 +8,10 @@
 //! body's frame and cast with the closest hit so far as its bound, then the terrain; z-depth
 //! (the camera-frame z of the hit, as the ZED reports it) clipped at the far plane. Per-view
 //! culling (bodies behind the camera or past the far plane dropped, the rest tested only inside
-//! the pixel rectangle their bounding box projects to, nearest first) changes no pixel.
+//! the pixel rectangle their bounding box projects to, nearest first; the terrain triangles in
+//! view listed per 8 x 8 pixel tile, nearest first, each tested by three dot products since all
+//! of a view's rays share its origin) changes no body pixel and the terrain's only in the last
+//! bits.
 //! [`scene_file`] is the `.npz` exchange format other ray casters are benchmarked on.
 //!
 //! [`sensor`] turns ideal images into what a ZED reports (noise, dropout, invalid-pixel
@@ -21,6 +24,7 @@
 mod bvh;
 pub mod scene_file;
 pub mod sensor;
+mod tiles;
 
 use nalgebra::{Isometry3, Rotation3, Vector3};
 use parry3d::{
@@ -29,6 +33,7 @@ use parry3d::{
     shape::TriMesh,
 };
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// What can go wrong.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -181,15 +186,19 @@ struct Body {
     corners: [Vector; 8],
 }
 
-/// How [`Scene::render_views`] picks the bodies a ray is tested against. Both give the same
-/// image, bit for bit.
+/// How [`Scene::render_views`] picks the triangles a ray is tested against. Both give the same
+/// image: the same bodies bit for bit, the terrain to float rounding (its two ray-triangle
+/// tests differ in the last bits).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Culling {
     /// Per view, bodies behind the camera or past the far plane are dropped, the rest are
-    /// tested only inside the image rectangle their bounding box projects to, nearest first.
+    /// tested only inside the image rectangle their bounding box projects to, nearest first;
+    /// the terrain triangles in view are listed per 8 x 8 pixel tile, nearest first, and a ray
+    /// is tested only against its tile's.
     #[default]
     Bounds,
-    /// Every ray is tested against every body (the paper's Alg. 1 as written).
+    /// Every ray is tested against every body, then against the terrain through its BVH (the
+    /// paper's Alg. 1 as written).
     None,
 }
 
@@ -208,12 +217,17 @@ pub struct View<'a> {
 
 /// The static terrain and the robot's bodies a camera sees.
 pub struct Scene {
-    /// The terrain in parry3d (its BVH handles the terrain's few, large, overlapping triangles
-    /// better than [`bvh::Bvh`], which is tuned for the bodies' many small ones).
+    /// The terrain in parry3d, for the height map and the unculled render (its BVH handles
+    /// the terrain's few, large, overlapping triangles better than [`bvh::Bvh`], which is tuned
+    /// for the bodies' many small ones).
     terrain: TriMesh,
+    /// The terrain's triangles (world frame), for the per-view tile lists.
+    terrain_tris: Vec<[[f32; 3]; 3]>,
     /// Lowest and highest terrain z.
     terrain_z: (f32, f32),
     bodies: Vec<Body>,
+    /// Tile-list buffers, one per view being rendered, kept for the next frame.
+    bins: Mutex<Vec<tiles::Bins>>,
 }
 
 /// Checks a mesh: triangles, indices in range, finite vertices.
@@ -274,6 +288,7 @@ impl Scene {
         let terrain_z = v
             .iter()
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+        let terrain_tris = terrain.faces.iter().map(|f| f.map(|i| v[i as usize])).collect();
         let vertices = v.iter().map(|p| Vector::new(p[0], p[1], p[2])).collect();
         let terrain = TriMesh::new(vertices, terrain.faces.clone())
             .map_err(|e| RaycastError::Mesh(format!("terrain: {e:?}")))?;
@@ -297,7 +312,7 @@ impl Scene {
                 Ok(Body { name: b.name.clone(), bvh, corners })
             })
             .collect::<Result<_, RaycastError>>()?;
-        Ok(Scene { terrain, terrain_z, bodies })
+        Ok(Scene { terrain, terrain_tris, terrain_z, bodies, bins: Mutex::new(Vec::new()) })
     }
 
     /// The terrain height under each point of `grid` centred at `base_xy` and turned by `yaw`
@@ -400,17 +415,48 @@ impl Scene {
         if out.len() != want {
             return Err(RaycastError::Buffer { got: out.len(), want });
         }
-        const BAND: usize = 8;
+        // A band is a row of tiles.
+        const BAND: usize = tiles::TILE;
         out.par_chunks_mut(w * h).zip(views.par_iter()).for_each(|(img, view)| {
-            img.par_chunks_mut(w * BAND)
-                .enumerate()
-                .for_each(|(band, rows)| self.render_rows(view, band * BAND, rows, culling))
+            let bins = (culling == Culling::Bounds).then(|| self.bins_for(view));
+            img.par_chunks_mut(w * BAND).enumerate().for_each(|(band, rows)| {
+                self.render_rows(view, band * BAND, rows, culling, bins.as_ref())
+            });
+            if let Some(b) = bins {
+                self.bins.lock().unwrap_or_else(|e| e.into_inner()).push(b);
+            }
         });
         Ok(())
     }
 
-    /// Rows `v0..` of `view` into `rows` (whole rows).
-    fn render_rows(&self, view: &View<'_>, v0: usize, rows: &mut [f32], culling: Culling) {
+    /// The terrain's tile lists for `view`, in buffers of an earlier frame when there are.
+    fn bins_for(&self, view: &View<'_>) -> tiles::Bins {
+        let mut b = self.bins.lock().unwrap_or_else(|e| e.into_inner()).pop().unwrap_or_default();
+        let (rot, origin) = to_f32(&view.camera_to_world);
+        let c = view.camera;
+        let cam = tiles::Intrinsics {
+            width: c.width,
+            height: c.height,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            far: c.far,
+        };
+        b.build(&self.terrain_tris, &rot, origin, &cam);
+        b
+    }
+
+    /// Rows `v0..` of `view` into `rows` (whole rows); the terrain through `bins` when given,
+    /// else through its BVH.
+    fn render_rows(
+        &self,
+        view: &View<'_>,
+        v0: usize,
+        rows: &mut [f32],
+        culling: Culling,
+        bins: Option<&tiles::Bins>,
+    ) {
         let cam = view.camera;
         let (w, h) = (cam.width, cam.height);
         let (rot, origin) = to_f32(&view.camera_to_world);
@@ -475,7 +521,6 @@ impl Scene {
             for (u, px) in row.iter_mut().enumerate() {
                 // Camera-frame z of the direction is 1: times of impact are z-depths.
                 let dc = Vector::new((u as f32 + 0.5 - cx) / fx, y, 1.0);
-                let d = rot * dc;
                 let mut best = far;
                 for c in cands.iter() {
                     // Sorted by nearest possible depth: nothing after this can beat `best`.
@@ -490,7 +535,11 @@ impl Scene {
                         best = best.min(t);
                     }
                 }
-                if let Some(t) = self.terrain.cast_local_ray(&Ray::new(origin, d), best, true) {
+                let terrain = match bins {
+                    Some(b) => b.cast(b.tile(u, v), dc.x, dc.y, best),
+                    None => self.terrain.cast_local_ray(&Ray::new(origin, rot * dc), best, true),
+                };
+                if let Some(t) = terrain {
                     best = best.min(t);
                 }
                 *px = best;

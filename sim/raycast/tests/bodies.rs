@@ -133,10 +133,16 @@ fn random_pose(rng: &mut ChaCha8Rng, r: f64) -> Isometry3<f64> {
 #[test]
 fn culling_gives_the_same_image_as_testing_every_body() {
     let cam = CameraModel::from_fov(120, 68, 101.0, 69.0, 3.0).expect("camera");
-    for seed in 0..6 {
+    // Bodies bit for bit: the only terrain is a speck far out of view. With the ground, the
+    // terrain's two ray-triangle tests differ in the last bits only.
+    let speck = mesh(&[box_part([900.0, 900.0, 900.0], [900.1, 900.1, 900.1])]);
+    let mut hits = [0; 2];
+    for (seed, terrain, tol) in
+        (0..6).flat_map(|s| [(s, speck.clone(), 0.0f32), (s, ground(), 1e-5)])
+    {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (bodies, poses) = random_bodies(&mut rng, 24);
-        let scene = Scene::new(&ground(), &bodies).expect("scene");
+        let scene = Scene::new(&terrain, &bodies).expect("scene");
         let views: Vec<View> = (0..3)
             .map(|_| View {
                 camera: &cam,
@@ -148,12 +154,13 @@ fn culling_gives_the_same_image_as_testing_every_body() {
         let mut b = vec![1.0; 3 * 120 * 68];
         scene.render_views(&views, &mut a, Culling::Bounds).expect("culled");
         scene.render_views(&views, &mut b, Culling::None).expect("every body");
-        let near = a.iter().filter(|&&d| d < 3.0).count();
-        assert!(near > 1000, "seed {seed}: too few hits ({near}) to mean anything");
+        hits[usize::from(tol > 0.0)] += a.iter().filter(|&&d| d < 3.0).count();
         for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert_eq!(x.to_bits(), y.to_bits(), "seed {seed} pixel {i}: {x} vs {y}");
+            assert!((x - y).abs() <= tol * y, "seed {seed} pixel {i}: {x} vs {y} (tol {tol})");
         }
     }
+    // Enough of the bodies (without ground) and of the ground in view to mean anything.
+    assert!(hits[0] > 3000 && hits[1] > 6000, "{hits:?}");
 }
 
 #[test]
