@@ -433,17 +433,7 @@ impl Scene {
     fn bins_for(&self, view: &View<'_>) -> tiles::Bins {
         let mut b = self.bins.lock().unwrap_or_else(|e| e.into_inner()).pop().unwrap_or_default();
         let (rot, origin) = to_f32(&view.camera_to_world);
-        let c = view.camera;
-        let cam = tiles::Intrinsics {
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            far: c.far,
-        };
-        b.build(&self.terrain_tris, &rot, origin, &cam);
+        b.build(&self.terrain_tris, &rot, origin, view.camera);
         b
     }
 

@@ -15,6 +15,8 @@
 
 use parry3d::math::{Matrix, Vector};
 
+use crate::CameraModel;
+
 /// Side of a square tile (pixels).
 pub const TILE: usize = 8;
 
@@ -47,18 +49,6 @@ pub struct Bins {
     cursor: Vec<u32>,
     entries: Vec<u32>,
     tiles_x: usize,
-}
-
-/// The camera as the set-up needs it.
-#[derive(Debug, Clone, Copy)]
-pub struct Intrinsics {
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub far: f64,
 }
 
 type V3 = [f64; 3];
@@ -98,7 +88,7 @@ impl Bins {
         tris: &[[[f32; 3]; 3]],
         rot: &Matrix,
         origin: Vector,
-        cam: &Intrinsics,
+        cam: &CameraModel,
     ) {
         let tiles_x = cam.width.div_ceil(TILE);
         let tiles_y = cam.height.div_ceil(TILE);

@@ -10,15 +10,6 @@ use rpl_terrain::{Family, TerrainSpec};
 
 #[test]
 fn tile_lists_give_the_image_of_the_terrain_bvh() {
-    let families = [
-        Family::Flat,
-        Family::SlopeUp,
-        Family::SlopeDown,
-        Family::StairsUp,
-        Family::StairsDown,
-        Family::SteppingStones,
-        Family::Course,
-    ];
     let cams = [
         CameraModel::from_fov(240, 135, 101.0, 69.0, 5.0).expect("zed"),
         // Odd sizes leave partial tiles at the right and bottom edges.
@@ -26,7 +17,7 @@ fn tile_lists_give_the_image_of_the_terrain_bvh() {
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let (mut pixels, mut hits, mut off) = (0usize, 0usize, 0usize);
-    for family in families {
+    for family in Family::ALL {
         let spec = TerrainSpec { family, level: 0.8, seed: 4, ..TerrainSpec::default() };
         let terrain = spec.build().expect("terrain");
         let scene = Scene::from_terrain(&terrain.mesh()).expect("scene");

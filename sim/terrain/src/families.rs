@@ -28,6 +28,19 @@ pub enum Family {
     Course,
 }
 
+impl Family {
+    /// Every family.
+    pub const ALL: [Family; 7] = [
+        Family::Flat,
+        Family::SlopeUp,
+        Family::SlopeDown,
+        Family::StairsUp,
+        Family::StairsDown,
+        Family::SteppingStones,
+        Family::Course,
+    ];
+}
+
 /// Parameters of a terrain. Ranges follow the paper; `level` interpolates from the easiest (0)
 /// to the hardest (1) setting.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -314,25 +327,13 @@ fn course() -> Vec<ConvexPart> {
 mod tests {
     use super::*;
 
-    fn all_families() -> [Family; 7] {
-        [
-            Family::Flat,
-            Family::SlopeUp,
-            Family::SlopeDown,
-            Family::StairsUp,
-            Family::StairsDown,
-            Family::SteppingStones,
-            Family::Course,
-        ]
-    }
-
     fn spec(family: Family, level: f64, seed: u64) -> TerrainSpec {
         TerrainSpec { family, level, seed, ..TerrainSpec::default() }
     }
 
     #[test]
     fn every_part_of_every_family_is_a_closed_convex_solid() {
-        for f in all_families() {
+        for f in Family::ALL {
             for level in [0.0, 0.3, 1.0] {
                 let t = spec(f, level, 3).build().expect("build");
                 assert!(!t.parts.is_empty());
@@ -347,7 +348,7 @@ mod tests {
 
     #[test]
     fn the_spawn_point_is_on_the_ground() {
-        for f in all_families() {
+        for f in Family::ALL {
             for level in [0.0, 0.5, 1.0] {
                 let t = spec(f, level, 9).build().expect("build");
                 let z = t.height_at(t.spawn[0], t.spawn[1]).expect("ground at spawn");
