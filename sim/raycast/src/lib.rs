@@ -257,10 +257,36 @@ struct Candidate {
     origin: Vector,
     /// Nearest camera z of the body's bounding box.
     near: f32,
+    /// The corners of the body's bounding box in the camera frame.
+    corners: [Vector; 8],
 }
 
-const NO_CANDIDATE: Candidate =
-    Candidate { body: 0, rect: [0; 4], rot: Matrix::IDENTITY, origin: Vector::ZERO, near: 0.0 };
+const NO_CANDIDATE: Candidate = Candidate {
+    body: 0,
+    rect: [0; 4],
+    rot: Matrix::IDENTITY,
+    origin: Vector::ZERO,
+    near: 0.0,
+    corners: [Vector::ZERO; 8],
+};
+
+/// Whether a box (its corners in the camera frame) can meet a ray through the pixels
+/// `[u0, u1) x [v0, v1)`: false when all corners lie outside one side of the pyramid through
+/// those pixels' outer edges (half a pixel beyond their centres).
+fn box_meets_pixels(
+    corners: &[Vector; 8],
+    cam: &CameraModel,
+    [u0, u1, v0, v1]: [usize; 4],
+) -> bool {
+    let (fx, fy, cx, cy) = (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
+    let (xl, xr) = ((u0 as f32 - cx) / fx, (u1 as f32 - cx) / fx);
+    let (yt, yb) = ((v0 as f32 - cy) / fy, (v1 as f32 - cy) / fy);
+    let outside = |f: &dyn Fn(&Vector) -> f32| corners.iter().all(|p| f(p) < 0.0);
+    !(outside(&|p| p.x - xl * p.z)
+        || outside(&|p| xr * p.z - p.x)
+        || outside(&|p| p.y - yt * p.z)
+        || outside(&|p| yb * p.z - p.y))
+}
 
 fn to_f32(m: &Isometry3<f64>) -> (Matrix, Vector) {
     let r = m.rotation.to_rotation_matrix();
@@ -462,6 +488,7 @@ impl Scene {
                 rot: rot_t * rot,
                 origin: rot_t * (origin - bt),
                 near: 0.0,
+                corners: [Vector::ZERO; 8],
             };
             if culling == Culling::Bounds {
                 // The body's bounding box in the camera frame: world = R_b x + t_b, camera =
@@ -476,6 +503,7 @@ impl Scene {
                     continue; // behind the camera or beyond the far plane
                 }
                 cand.near = zmin;
+                cand.corners = z;
                 if zmin > 1e-3 {
                     let (fx, fy, cx, cy) =
                         (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
@@ -505,34 +533,56 @@ impl Scene {
             cands.sort_unstable_by(|a, b| a.near.total_cmp(&b.near));
         }
         let (fx, fy, cx, cy) = (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
-        for (dv, row) in rows.chunks_exact_mut(w).enumerate() {
-            let v = v0 + dv;
-            let y = (v as f32 + 0.5 - cy) / fy;
-            for (u, px) in row.iter_mut().enumerate() {
-                // Camera-frame z of the direction is 1: times of impact are z-depths.
-                let dc = Vector::new((u as f32 + 0.5 - cx) / fx, y, 1.0);
-                let mut best = far;
-                for c in cands.iter() {
-                    // Sorted by nearest possible depth: nothing after this can beat `best`.
-                    if culling == Culling::Bounds && c.near >= best {
-                        break;
+        let n_rows = rows.len() / w;
+        // Tile by tile (the band is one row of tiles): bodies whose box the tile's rays miss
+        // are skipped for all of its pixels (bit i of `mask`: candidate i).
+        for u0 in (0..w).step_by(tiles::TILE) {
+            let u1 = (u0 + tiles::TILE).min(w);
+            let tile_px = [u0, u1, v0, v0 + n_rows];
+            let mut mask = 0u64;
+            for (i, c) in cands.iter().enumerate() {
+                let r = c.rect;
+                let overlaps = r[0] < u1 && u0 < r[1] && r[2] < v0 + n_rows && v0 < r[3];
+                if culling == Culling::None
+                    || (overlaps && box_meets_pixels(&c.corners, cam, tile_px))
+                {
+                    mask |= 1 << i;
+                }
+            }
+            for dv in 0..n_rows {
+                let v = v0 + dv;
+                let y = (v as f32 + 0.5 - cy) / fy;
+                for u in u0..u1 {
+                    // Camera-frame z of the direction is 1: times of impact are z-depths.
+                    let dc = Vector::new((u as f32 + 0.5 - cx) / fx, y, 1.0);
+                    let mut best = far;
+                    let mut left = mask;
+                    while left != 0 {
+                        let c = &cands[left.trailing_zeros() as usize];
+                        left &= left - 1;
+                        // Sorted by nearest possible depth: nothing after this can beat `best`.
+                        if culling == Culling::Bounds && c.near >= best {
+                            break;
+                        }
+                        if u < c.rect[0] || u >= c.rect[1] || v < c.rect[2] || v >= c.rect[3] {
+                            continue;
+                        }
+                        // The hierarchy's first step is the slab test against the body's box.
+                        if let Some(t) = self.bodies[c.body].bvh.cast(c.origin, c.rot * dc, best) {
+                            best = best.min(t);
+                        }
                     }
-                    if u < c.rect[0] || u >= c.rect[1] || v < c.rect[2] || v >= c.rect[3] {
-                        continue;
-                    }
-                    // The hierarchy's first step is the slab test against the body's box.
-                    if let Some(t) = self.bodies[c.body].bvh.cast(c.origin, c.rot * dc, best) {
+                    let terrain = match bins {
+                        Some(b) => b.cast(b.tile(u, v), dc.x, dc.y, best),
+                        None => {
+                            self.terrain.cast_local_ray(&Ray::new(origin, rot * dc), best, true)
+                        }
+                    };
+                    if let Some(t) = terrain {
                         best = best.min(t);
                     }
+                    rows[dv * w + u] = best;
                 }
-                let terrain = match bins {
-                    Some(b) => b.cast(b.tile(u, v), dc.x, dc.y, best),
-                    None => self.terrain.cast_local_ray(&Ray::new(origin, rot * dc), best, true),
-                };
-                if let Some(t) = terrain {
-                    best = best.min(t);
-                }
-                *px = best;
             }
         }
     }

@@ -101,13 +101,18 @@ fn a_moving_body_hides_the_ground_at_its_analytic_depth() {
 /// `n` random bodies (boxes of random sizes) and random poses around the origin: in front,
 /// behind, straddling the image plane and beyond the far plane.
 fn random_bodies(rng: &mut ChaCha8Rng, n: usize) -> (Vec<BodyMesh>, Vec<Isometry3<f64>>) {
+    random_boxes(rng, n, 0.02..0.3)
+}
+
+/// `n` boxes with half extents drawn from `size`, at random poses as [`random_bodies`].
+fn random_boxes(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    size: std::ops::Range<f64>,
+) -> (Vec<BodyMesh>, Vec<Isometry3<f64>>) {
     let bodies = (0..n)
         .map(|i| {
-            let h = [
-                rng.random_range(0.02..0.3),
-                rng.random_range(0.02..0.3),
-                rng.random_range(0.02..0.3),
-            ];
+            let h = std::array::from_fn(|_| rng.random_range(size.clone()));
             box_body(&format!("b{i}"), h)
         })
         .collect();
@@ -134,14 +139,17 @@ fn random_pose(rng: &mut ChaCha8Rng, r: f64) -> Isometry3<f64> {
 fn culling_gives_the_same_image_as_testing_every_body() {
     let cam = CameraModel::from_fov(120, 68, 101.0, 69.0, 3.0).expect("camera");
     // Bodies bit for bit: the only terrain is a speck far out of view. With the ground, the
-    // terrain's two ray-triangle tests differ in the last bits only.
+    // terrain's two ray-triangle tests differ in rounding only, which grazing rays from a
+    // camera just above the ground (some views here are < 1 mm up) magnify.
     let speck = mesh(&[box_part([900.0, 900.0, 900.0], [900.1, 900.1, 900.1])]);
     let mut hits = [0; 2];
     for (seed, terrain, tol) in
-        (0..6).flat_map(|s| [(s, speck.clone(), 0.0f32), (s, ground(), 1e-5)])
+        (0..12).flat_map(|s| [(s, speck.clone(), 0.0f32), (s, ground(), 1e-3)])
     {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (bodies, poses) = random_bodies(&mut rng, 24);
+        // Half the seeds with boxes of a pixel or less, which test the culling's margins.
+        let size = if seed % 2 == 0 { 0.02..0.3 } else { 0.002..0.02 };
+        let (bodies, poses) = random_boxes(&mut rng, if seed % 2 == 0 { 24 } else { 64 }, size);
         let scene = Scene::new(&terrain, &bodies).expect("scene");
         let views: Vec<View> = (0..3)
             .map(|_| View {
