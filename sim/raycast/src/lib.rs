@@ -281,11 +281,15 @@ fn box_meets_pixels(
     let (fx, fy, cx, cy) = (cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32);
     let (xl, xr) = ((u0 as f32 - cx) / fx, (u1 as f32 - cx) / fx);
     let (yt, yb) = ((v0 as f32 - cy) / fy, (v1 as f32 - cy) / fy);
-    let outside = |f: &dyn Fn(&Vector) -> f32| corners.iter().all(|p| f(p) < 0.0);
-    !(outside(&|p| p.x - xl * p.z)
-        || outside(&|p| xr * p.z - p.x)
-        || outside(&|p| p.y - yt * p.z)
-        || outside(&|p| yb * p.z - p.y))
+    // Per side, the largest signed distance of a corner inside it (times the plane's scale).
+    let mut inside = [f32::NEG_INFINITY; 4];
+    for p in corners {
+        inside[0] = inside[0].max(p.x - xl * p.z);
+        inside[1] = inside[1].max(xr * p.z - p.x);
+        inside[2] = inside[2].max(p.y - yt * p.z);
+        inside[3] = inside[3].max(yb * p.z - p.y);
+    }
+    inside.iter().all(|&d| d >= 0.0)
 }
 
 fn to_f32(m: &Isometry3<f64>) -> (Matrix, Vector) {
