@@ -31,6 +31,9 @@ pub struct SimCamera {
     pub pitch_deg: f64,
 }
 
+/// Most cameras a sim renders (the views of a frame live on the stack).
+pub const MAX_CAMERAS: usize = 8;
+
 /// The `depth:` section of the sim node.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -99,6 +102,9 @@ impl Validate for DepthSimConfig {
     fn validate(&self) -> Result<(), KeyError> {
         if self.enabled && self.cameras.is_empty() {
             return Err(KeyError::new("cameras", "at least one camera"));
+        }
+        if self.cameras.len() > MAX_CAMERAS {
+            return Err(KeyError::new("cameras", format!("at most {MAX_CAMERAS} cameras")));
         }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
             return Err(KeyError::new("rate_hz", "must be > 0"));
@@ -267,18 +273,20 @@ impl DepthSim {
     /// The ideal z-depth images of the current state (camera-major), for tests and tools.
     pub fn render_now(&mut self, world: &World) -> Result<&[f32], SimError> {
         world.body_poses(&self.body_ids, &mut self.poses);
-        let views: Vec<View> = self
-            .mounts
-            .iter()
-            .zip(&self.models)
-            .map(|((b, m), model)| View {
-                camera: model,
-                camera_to_world: self.poses[*b] * m,
+        let n = self.models.len();
+        if n == 0 {
+            return Ok(&self.ideal);
+        }
+        let views: [View; MAX_CAMERAS] = std::array::from_fn(|i| {
+            let (b, m) = self.mounts[i.min(n - 1)];
+            View {
+                camera: &self.models[i.min(n - 1)],
+                camera_to_world: self.poses[b] * m,
                 bodies: &self.poses,
-            })
-            .collect();
+            }
+        });
         self.scene
-            .render_views(&views, &mut self.ideal, Culling::Bounds)
+            .render_views(&views[..n], &mut self.ideal, Culling::Bounds)
             .map_err(|e| SimError::Config { key: "depth".into(), message: e.to_string() })?;
         Ok(&self.ideal)
     }
