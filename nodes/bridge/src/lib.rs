@@ -16,12 +16,6 @@
 pub mod bridge;
 pub mod config;
 
-use rpl_runtime::{
-    RuntimeConfig,
-    config::{KeyError, Validate},
-};
-use serde::Deserialize;
-
 /// Errors of the bridge.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
@@ -38,20 +32,11 @@ pub enum BridgeError {
     },
 }
 
-/// The bridge node's config file.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BridgeFile {
-    /// DDS, clock, heartbeat.
-    #[serde(default)]
-    pub runtime: RuntimeConfig,
-    /// The bridge.
-    pub bridge: config::BridgeConfig,
-}
-
-impl Validate for BridgeFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.bridge.validate().map_err(|e| e.under("bridge"))
+rpl_runtime::node_file! {
+    /// The bridge node's config file.
+    #[derive(Debug, Clone)]
+    pub struct BridgeFile {
+        /// The bridge.
+        pub bridge: config::BridgeConfig,
     }
 }

@@ -28,11 +28,9 @@ use std::path::{Path, PathBuf};
 
 pub use policy::Policy;
 use rpl_runtime::{
-    RuntimeConfig,
-    config::{self, ConfigError, KeyError, Validate},
+    config::{self, ConfigError},
     paths,
 };
-use serde::Deserialize;
 
 /// Errors of the policy runtime.
 #[derive(Debug, thiserror::Error)]
@@ -54,28 +52,15 @@ pub enum PolicyError {
     NonFinite(String),
 }
 
-/// A policy config file: `runtime:` (node runtime), `policy:` (the spec) and `node:` (topics).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PolicyFile {
-    /// DDS, clock, heartbeat.
-    #[serde(default)]
-    pub runtime: RuntimeConfig,
-    /// The policy.
-    pub policy: spec::PolicySpec,
-    /// Topics and input handling when run as a node.
-    #[serde(default)]
-    pub node: Option<node::NodeConfig>,
-}
-
-impl Validate for PolicyFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.policy.validate().map_err(|e| e.under("policy"))?;
-        if let Some(n) = &self.node {
-            n.validate().map_err(|e| e.under("node"))?;
-        }
-        Ok(())
+rpl_runtime::node_file! {
+    /// A policy config file: `runtime:` (node runtime), `policy:` (the spec) and `node:` (topics).
+    #[derive(Debug, Clone)]
+    pub struct PolicyFile {
+        /// The policy.
+        pub policy: spec::PolicySpec,
+        /// Topics and input handling when run as a node.
+        #[serde(default)]
+        pub node: Option<node::NodeConfig>,
     }
 }
 

@@ -88,6 +88,69 @@ pub trait Validate {
     }
 }
 
+/// An absent optional section is valid; a present one is checked.
+impl<T: Validate> Validate for Option<T> {
+    fn validate(&self) -> Result<(), KeyError> {
+        self.as_ref().map_or(Ok(()), Validate::validate)
+    }
+}
+
+/// Declares a node's config file: an optional `runtime:` section ([`crate::RuntimeConfig`]:
+/// DDS, clock, heartbeat) beside the node's own sections, unknown keys refused, and its
+/// [`Validate`] checking `runtime` and then each section in order, errors under the section's
+/// key. Attributes and doc comments pass through (the sections' types must be `Deserialize`
+/// and `Validate`; `Option<_>` for optional ones):
+///
+/// ```
+/// # use rpl_runtime::config::{KeyError, Validate};
+/// #[derive(Debug, serde::Deserialize)]
+/// struct Greeter { name: String }
+/// impl Validate for Greeter {
+///     fn validate(&self) -> Result<(), KeyError> {
+///         if self.name.is_empty() { Err(KeyError::new("name", "empty")) } else { Ok(()) }
+///     }
+/// }
+/// rpl_runtime::node_file! {
+///     /// The greeter node's file.
+///     #[derive(Debug)]
+///     pub struct GreeterFile {
+///         /// Whom to greet.
+///         pub greeter: Greeter,
+///     }
+/// }
+/// let f: GreeterFile = serde_yaml_ng::from_str("greeter: {name: ''}").unwrap();
+/// assert_eq!(f.validate().unwrap_err().key, "greeter.name");
+/// ```
+#[macro_export]
+macro_rules! node_file {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $( $(#[$fmeta:meta])* $fvis:vis $field:ident : $ty:ty ),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        $vis struct $name {
+            /// DDS, clock, heartbeat.
+            #[serde(default)]
+            pub runtime: $crate::RuntimeConfig,
+            $( $(#[$fmeta])* $fvis $field: $ty, )*
+        }
+
+        impl $crate::config::Validate for $name {
+            fn validate(&self) -> ::std::result::Result<(), $crate::config::KeyError> {
+                $crate::config::Validate::validate(&self.runtime)
+                    .map_err(|e| e.under("runtime"))?;
+                $( $crate::config::Validate::validate(&self.$field)
+                    .map_err(|e| e.under(stringify!($field)))?; )*
+                Ok(())
+            }
+        }
+    };
+}
+
 /// Loads `path` as a `T`, applying `overrides` (`key.path=yaml-value`) first.
 pub fn load<T: DeserializeOwned + Validate>(
     path: &Path,

@@ -14,10 +14,7 @@ use rpl_msgs::{
     rpl_msgs::{LocomotionCommand, UpperBodyCommand},
     std_msgs::Header,
 };
-use rpl_runtime::{
-    RuntimeConfig,
-    config::{ConfigError, KeyError, Validate},
-};
+use rpl_runtime::config::{ConfigError, KeyError, Validate};
 use serde::Deserialize;
 
 /// The G1 29-DoF joint names, by motor index.
@@ -149,21 +146,12 @@ fn d_lead() -> f64 {
     0.1
 }
 
-/// A scenario file: the node's `runtime:` section and the `scenario:`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ScenarioFile {
-    /// DDS, clock, heartbeat of the scenario node.
-    #[serde(default)]
-    pub runtime: RuntimeConfig,
-    /// The scenario.
-    pub scenario: Scenario,
-}
-
-impl Validate for ScenarioFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.scenario.validate().map_err(|e| e.under("scenario"))
+rpl_runtime::node_file! {
+    /// A scenario file: the node's `runtime:` section and the `scenario:`.
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct ScenarioFile {
+        /// The scenario.
+        pub scenario: Scenario,
     }
 }
 

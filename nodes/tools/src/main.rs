@@ -8,11 +8,7 @@ use std::{
 use anyhow::{Context as _, anyhow, bail};
 use clap::{Parser, Subcommand};
 use rpl_msgs::{ALL_TYPES, MessageVisitor, RosMessage, find_type, visit_type};
-use rpl_runtime::{
-    CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
-    config::{KeyError, Validate},
-    dds,
-};
+use rpl_runtime::{CommonArgs, Qos, RplNode, Wake, dds};
 
 #[derive(Parser)]
 #[command(name = "rpl", version, about = "rpl-rs message and topic tool")]
@@ -209,18 +205,10 @@ fn unknown(name: &str) -> anyhow::Error {
     anyhow!("unknown message type `{name}` (see `rpl msg list`)")
 }
 
-/// Config of the topic tools (`--config FILE` / `--set key=value`): only the runtime section.
-#[derive(serde::Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-struct ToolConfig {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-}
-
-impl Validate for ToolConfig {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))
-    }
+rpl_runtime::node_file! {
+    /// Config of the topic tools (`--config FILE` / `--set key=value`): only the runtime section.
+    #[derive(Default)]
+    struct ToolConfig {}
 }
 
 fn tool_node(common: &CommonArgs) -> anyhow::Result<RplNode> {

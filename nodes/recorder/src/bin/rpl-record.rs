@@ -7,11 +7,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::{MessageVisitor, RosMessage};
 use rpl_recorder::{McapSink, Record, RecorderConfig, TopicQos, Writer};
-use rpl_runtime::{
-    CommonArgs, Qos, RplNode, RuntimeConfig, Subscription, Waiter, Wake,
-    config::{KeyError, Validate},
-};
-use serde::Deserialize;
+use rpl_runtime::{CommonArgs, Qos, RplNode, Subscription, Waiter, Wake};
 
 #[derive(Parser)]
 #[command(name = "rpl-record", version, about = "record topics to MCAP (ros2 bag layout)")]
@@ -26,18 +22,9 @@ struct Args {
     common: CommonArgs,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RecorderFile {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-    recorder: RecorderConfig,
-}
-
-impl Validate for RecorderFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.recorder.validate().map_err(|e| e.under("recorder"))
+rpl_runtime::node_file! {
+    struct RecorderFile {
+        recorder: RecorderConfig,
     }
 }
 
