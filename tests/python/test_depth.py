@@ -101,3 +101,22 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
         assert got == sent, (cam, len(got), len(sent))
         last = relayed[f"/rpl/depth/{cam}"][-1]
         assert bytes(last.data) == bytes(msgs[f"/{cam}/zed_node/depth/depth_registered"][-1].data)
+
+
+def test_zed_sdk_cameras_need_the_sdk_build_and_well_formed_sources(tmp_path):
+    """A `zed:` camera in a build without the SDK backend stops the driver with an error naming
+    the camera and the feature to build; a camera with both or neither of `input` and `zed` is a
+    config error naming it."""
+    net = ["--domain-id", str(next(_domains)), "--network", "loopback"]
+    driver = str(bin_dir() / "rpl-depth-driver")
+    r = subprocess.run([driver, "--config", str(REPO / "config/depth/driver_zed_sdk.yaml"), *net],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0
+    assert "`front`" in r.stderr and "--features zed-sdk" in r.stderr, r.stderr
+    for cam, want in [("{name: front, output: /rpl/depth/front, input: /x, zed: {device: 0}}", "cameras[0]"),
+                      ("{name: front, output: /rpl/depth/front}", "cameras[0]"),
+                      ("{name: front, output: /rpl/depth/front, zed: {device: 0, fps: 500}}", "cameras[0].zed.fps")]:
+        cfg = tmp_path / "driver.yaml"
+        cfg.write_text(f"driver:\n  cameras:\n    - {cam}\n")
+        r = subprocess.run([driver, "--config", str(cfg), *net], capture_output=True, text=True, timeout=60)
+        assert r.returncode != 0 and f"driver.{want}" in r.stderr, r.stderr

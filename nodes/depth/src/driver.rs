@@ -1,6 +1,7 @@
 //! The depth driver's pure core: frames from a depth source (the ZED ROS 2 wrapper's topics, the
-//! sim, or `rpl-mcap play` of a recording, which all publish the same topics) checked and
-//! relayed per camera with capture stamps, with rate and latency statistics.
+//! sim, or `rpl-mcap play` of a recording, which all publish the same topics; or the ZED SDK,
+//! [`crate::zed`]) checked and relayed per camera with capture stamps, with rate and latency
+//! statistics.
 //!
 //! A frame is forwarded when it is a well-formed 32FC1 image whose capture stamp is newer than
 //! the camera's last one; otherwise it is refused and counted (a stamp going backwards is a
@@ -10,14 +11,21 @@ use rpl_msgs::sensor_msgs::Image;
 use rpl_runtime::config::{KeyError, Validate};
 use serde::Deserialize;
 
+use crate::zed::ZedSdkCamera;
+
 /// One camera of the driver.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriverCamera {
     /// Name (e.g. `front`).
     pub name: String,
-    /// Where its frames come from (e.g. `/front/zed_node/depth/depth_registered`).
-    pub input: String,
+    /// The topic its frames come from (e.g. `/front/zed_node/depth/depth_registered`); or
+    /// none, with `zed`.
+    #[serde(default)]
+    pub input: Option<String>,
+    /// Read the camera through the ZED SDK instead of a topic (builds with `zed-sdk` only).
+    #[serde(default)]
+    pub zed: Option<ZedSdkCamera>,
     /// Where they go (e.g. `/rpl/depth/front`).
     pub output: String,
 }
@@ -43,8 +51,21 @@ impl Validate for DriverConfig {
             return Err(KeyError::new("cameras", "at least one camera"));
         }
         for (i, c) in self.cameras.iter().enumerate() {
+            let key = format!("cameras[{i}]");
             if self.cameras[..i].iter().any(|o| o.name == c.name || o.output == c.output) {
-                return Err(KeyError::new(format!("cameras[{i}]"), "duplicate name or output"));
+                return Err(KeyError::new(key, "duplicate name or output"));
+            }
+            match (&c.input, &c.zed) {
+                (Some(_), None) => {}
+                (None, Some(z)) => {
+                    z.validate().map_err(|e| e.under("zed").under(&key))?;
+                    let same =
+                        |o: &DriverCamera| o.zed.as_ref().is_some_and(|y| y.device == z.device);
+                    if self.cameras[..i].iter().any(same) {
+                        return Err(KeyError::new(format!("{key}.zed.device"), "used twice"));
+                    }
+                }
+                _ => return Err(KeyError::new(key, "needs exactly one of `input` and `zed`")),
             }
         }
         if self.window < 2 {

@@ -12,13 +12,17 @@
 //!   values uniform in `[near, far]`.
 //!
 //! - [`driver::DriverCore`]: the depth driver's checks and per-camera rate/latency statistics.
+//! - [`zed`]: the ZED SDK backend's settings and frame conversion; `zed_sdk` (feature
+//!   `zed-sdk`, only where the SDK is installed) reads the cameras through the SDK's C API.
 //!
 //! What it does not do: no DDS here (the `rpl-depth-preprocess` and `rpl-depth-driver` nodes
-//! wrap it), no rendering, no ZED SDK (a real ZED runs the ZED ROS 2 wrapper; the driver takes
-//! its topics).
+//! wrap it), no rendering.
 
 pub mod driver;
 pub mod node;
+pub mod zed;
+#[cfg(feature = "zed-sdk")]
+pub mod zed_sdk;
 
 use rand::Rng;
 use rpl_runtime::config::{KeyError, Validate};

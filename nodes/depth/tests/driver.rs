@@ -21,7 +21,8 @@ fn frame(t: f64) -> Image {
 fn core(window: usize) -> DriverCore {
     let cam = |n: &str| DriverCamera {
         name: n.into(),
-        input: format!("/{n}/zed_node/depth/depth_registered"),
+        input: Some(format!("/{n}/zed_node/depth/depth_registered")),
+        zed: None,
         output: format!("/rpl/depth/{n}"),
     };
     let cfg = DriverConfig { cameras: vec![cam("front"), cam("rear")], window };

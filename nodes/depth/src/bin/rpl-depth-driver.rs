@@ -2,17 +2,15 @@
 //! topics (a ZED with the wrapper, the sim, or `rpl-mcap play` of a recording) checked and relayed
 //! to `/rpl/depth/<camera>` with their capture stamps; rate and latency per camera in the
 //! heartbeat (`<camera>_frames`, `_rejected`, `_rate_mhz`, `_latency_p50_us`, `_latency_max_us`).
+//! A camera with `zed:` instead of `input:` is read through the ZED SDK (a build with the
+//! `zed-sdk` feature; its thread's drops and errors are `<camera>_sdk_dropped`, `_sdk_errors`).
 //! Config: `runtime:` and `driver:` (see `rpl_depth::driver::DriverConfig`).
 
 use anyhow::bail;
 use clap::Parser;
 use rpl_depth::driver::{DriverConfig, DriverCore};
 use rpl_msgs::sensor_msgs::Image;
-use rpl_runtime::{
-    CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
-    config::{KeyError, Validate},
-};
-use serde::Deserialize;
+use rpl_runtime::{CommonArgs, Qos, RplNode, Wake};
 
 #[derive(Parser)]
 #[command(
@@ -25,19 +23,42 @@ struct Args {
     common: CommonArgs,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct File {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-    driver: DriverConfig,
+rpl_runtime::node_file! {
+    struct File {
+        driver: DriverConfig,
+    }
 }
 
-impl Validate for File {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.driver.validate().map_err(|e| e.under("driver"))
+/// Where a camera's frames come from.
+enum Source {
+    Topic(rpl_runtime::Subscription<Image>),
+    #[cfg(feature = "zed-sdk")]
+    Sdk(rpl_depth::zed_sdk::ZedSource),
+}
+
+impl Source {
+    fn take(&mut self) -> Option<Image> {
+        match self {
+            Source::Topic(sub) => sub.take().map(|(img, _)| img),
+            #[cfg(feature = "zed-sdk")]
+            Source::Sdk(z) => z.take(),
+        }
     }
+}
+
+#[cfg(feature = "zed-sdk")]
+fn sdk_source(name: &str, z: &rpl_depth::zed::ZedSdkCamera) -> anyhow::Result<Source> {
+    Ok(Source::Sdk(rpl_depth::zed_sdk::ZedSource::spawn(name, z.clone())?))
+}
+
+#[cfg(not(feature = "zed-sdk"))]
+fn sdk_source(name: &str, _: &rpl_depth::zed::ZedSdkCamera) -> anyhow::Result<Source> {
+    bail!(
+        "driver.cameras `{name}`: `zed:` reads the camera through the ZED SDK, and this build \
+         has no SDK backend: on a machine with the ZED SDK and its C API, build with \
+         `cargo build --release -p rpl-depth --features zed-sdk`, or use `input:` with the \
+         ZED ROS 2 wrapper's topic"
+    )
 }
 
 fn main() -> anyhow::Result<()> {
@@ -47,15 +68,23 @@ fn main() -> anyhow::Result<()> {
     }
     let file: File = args.common.load_config(None)?;
     let mut node = RplNode::start("/rpl", "depth_driver", &file.runtime, &args.common)?;
-    let mut subs = Vec::new();
+    let mut sources = Vec::new();
     let mut pubs = Vec::new();
     for c in &file.driver.cameras {
-        subs.push(node.subscription::<Image>(&c.input, Qos::Sensor)?);
+        sources.push(match (&c.input, &c.zed) {
+            (Some(topic), _) => Source::Topic(node.subscription::<Image>(topic, Qos::Sensor)?),
+            (None, Some(z)) => sdk_source(&c.name, z)?,
+            (None, None) => unreachable!("validated: input or zed"),
+        });
         pubs.push(node.publisher::<Image>(&c.output, Qos::Sensor)?);
     }
     let mut waiter = node.waiter()?;
-    for s in subs.iter_mut() {
-        waiter.register(s)?;
+    for s in sources.iter_mut() {
+        match s {
+            Source::Topic(sub) => waiter.register(sub)?,
+            #[cfg(feature = "zed-sdk")]
+            Source::Sdk(z) => waiter.register_source(z.wake_source())?,
+        }
     }
     let names: Vec<String> = file.driver.cameras.iter().map(|c| c.name.clone()).collect();
     // Heartbeat counter names live as long as the node.
@@ -64,6 +93,21 @@ fn main() -> anyhow::Result<()> {
         .map(|n| {
             ["frames", "rejected", "rate_mhz", "latency_p50_us", "latency_max_us"]
                 .map(|k| &*Box::leak(format!("{n}_{k}").into_boxed_str()))
+        })
+        .collect();
+    #[cfg(feature = "zed-sdk")]
+    let sources_stats: Vec<_> = sources
+        .iter()
+        .map(|s| match s {
+            Source::Sdk(z) => Some(z.stats.clone()),
+            Source::Topic(_) => None,
+        })
+        .collect();
+    #[cfg(feature = "zed-sdk")]
+    let sdk_keys: Vec<[&'static str; 2]> = names
+        .iter()
+        .map(|n| {
+            ["sdk_dropped", "sdk_errors"].map(|k| &*Box::leak(format!("{n}_{k}").into_boxed_str()))
         })
         .collect();
     let mut core = DriverCore::new(file.driver);
@@ -81,6 +125,13 @@ fn main() -> anyhow::Result<()> {
             ];
             v.extend(k.iter().copied().zip(vals));
         }
+        #[cfg(feature = "zed-sdk")]
+        for (s, k) in sources_stats.iter().zip(&sdk_keys) {
+            use std::sync::atomic::Ordering::Relaxed;
+            if let Some(s) = s {
+                v.extend([(k[0], s.dropped.load(Relaxed)), (k[1], s.errors.load(Relaxed))]);
+            }
+        }
         v
     };
     loop {
@@ -88,8 +139,8 @@ fn main() -> anyhow::Result<()> {
             break;
         }
         let now = node.clock().now().as_secs_f64();
-        for (i, sub) in subs.iter_mut().enumerate() {
-            while let Some((img, _)) = sub.take() {
+        for (i, source) in sources.iter_mut().enumerate() {
+            while let Some(img) = source.take() {
                 if core.on_frame(i, &img, now)
                     && let Err(e) = pubs[i].publish(img)
                 {

@@ -11,11 +11,7 @@ use rpl_msgs::{
     rpl_msgs::{DepthObservation, LocomotionCommand},
     sensor_msgs::Image,
 };
-use rpl_runtime::{
-    CommonArgs, Qos, RplNode, RuntimeConfig, Wake,
-    config::{KeyError, Validate},
-};
-use serde::Deserialize;
+use rpl_runtime::{CommonArgs, Qos, RplNode, Wake};
 
 #[derive(Parser)]
 #[command(name = "rpl-depth-preprocess", version, about = "depth images -> policy observation")]
@@ -24,18 +20,9 @@ struct Args {
     common: CommonArgs,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct File {
-    #[serde(default)]
-    runtime: RuntimeConfig,
-    depth: DepthConfig,
-}
-
-impl Validate for File {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.depth.validate().map_err(|e| e.under("depth"))
+rpl_runtime::node_file! {
+    struct File {
+        depth: DepthConfig,
     }
 }
 
