@@ -60,7 +60,8 @@ int rpl_zed_open(int id, unsigned int serial, int res, int fps, int mode, float 
 
 /* Grabs a frame and copies its depth (metres, width x height, the ZED's NaN / -inf / +inf for
  * occluded / too close / too far) into `out` (row-major, no padding); `stamp_ns` = capture
- * time (ns since the epoch). */
+ * time (ns since the epoch). Runtime settings are the SDK's documented defaults (confidence
+ * 95, texture confidence 100, saturated areas removed, no fill); fields not named stay zero. */
 int rpl_zed_grab_depth(int id, float *out, int width, int height, unsigned long long *stamp_ns) {
     if (id < 0 || id >= 32 || !mats[id]) return -100;
     struct SL_RuntimeParameters rt;
@@ -69,6 +70,7 @@ int rpl_zed_grab_depth(int id, float *out, int width, int height, unsigned long 
     rt.enable_depth = true;
     rt.confidence_threshold = 95;
     rt.texture_confidence_threshold = 100;
+    rt.remove_saturated_areas = true;
     int err = sl_grab(id, &rt);
     if (err != 0) return err;
     err = sl_retrieve_measure(id, mats[id], SL_MEASURE_DEPTH, SL_MEM_CPU, width, height, NULL);
