@@ -79,3 +79,4 @@ depth:
   latency: 0.02            # s of sim time from capture to delivery (the stamp is the capture)
   randomize: false         # true: the paper's mount translation/rotation/FOV ranges, drawn once
   seed: 0
+  render_threads: 1        # the render worker's threads (it renders beside the physics loop)

@@ -2,6 +2,16 @@
 //! `rpl-raycast` from cameras mounted on the robot's bodies, made realistic (noise, dropout,
 //! ZED invalid-pixel conventions, randomized mounts and fields of view, latency), at a fixed
 //! rate on sim time. Pure: the node publishes what [`DepthSim::after_step`] delivers.
+//!
+//! A frame is rendered on a worker thread (its own rayon pool of `render_threads`) while the
+//! physics steps on: the poses are copied at capture, and the step at which the frame is due
+//! (capture + latency) waits for it if it is not done, so what is delivered and when depends on
+//! sim time only, never on how fast the worker was.
+
+use std::{
+    sync::{Arc, mpsc},
+    thread::JoinHandle,
+};
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::SeedableRng;
@@ -80,6 +90,13 @@ pub struct DepthSimConfig {
     /// Seed of the noise, dropout and randomization.
     #[serde(default)]
     pub seed: u64,
+    /// Threads the render worker uses (it renders beside the physics loop).
+    #[serde(default = "default_threads")]
+    pub render_threads: usize,
+}
+
+fn default_threads() -> usize {
+    1
 }
 
 fn default_rate() -> f64 {
@@ -113,6 +130,9 @@ impl Validate for DepthSimConfig {
         self.sensor().validate().map_err(|e| KeyError::new("dropout", e.to_string()))?;
         if !(self.latency.is_finite() && self.latency >= 0.0) {
             return Err(KeyError::new("latency", "must be >= 0 s"));
+        }
+        if !(1..=64).contains(&self.render_threads) {
+            return Err(KeyError::new("render_threads", "must be in 1..=64"));
         }
         Ok(())
     }
@@ -149,21 +169,82 @@ pub struct Frame<'a> {
 /// The cameras of one robot.
 pub struct DepthSim {
     cfg: DepthSimConfig,
-    scene: Scene,
+    scene: Arc<Scene>,
     body_ids: Vec<usize>,
     /// Per camera: index of its mount in the scene's bodies, and the mount (optical frame in
     /// the body frame).
-    mounts: Vec<(usize, Isometry3<f64>)>,
-    models: Vec<CameraModel>,
-    sensor: SensorModel,
+    mounts: Arc<[(usize, Isometry3<f64>)]>,
+    models: Arc<[CameraModel]>,
     lines: Vec<DelayLine>,
-    rng: ChaCha8Rng,
     poses: Vec<Isometry3<f64>>,
     ideal: Vec<f32>,
-    noisy: Vec<f32>,
     out: Vec<f32>,
     next_capture: f64,
     captured: u64,
+    worker: Worker,
+}
+
+/// A frame for the worker: capture time and body poses (the buffers travel back and forth).
+struct Job {
+    t: f64,
+    poses: Vec<Isometry3<f64>>,
+    noisy: Vec<f32>,
+}
+
+/// The worker's answer: the job's buffers, `noisy` filled, or what went wrong.
+type Done = (Job, Result<(), rpl_raycast::RaycastError>);
+
+/// The render thread and the frame it is working on.
+struct Worker {
+    jobs: Option<mpsc::Sender<Job>>,
+    done: mpsc::Receiver<Done>,
+    /// Capture time of the frame in flight.
+    pending: Option<f64>,
+    /// Buffers of the next job (`None` while one is in flight).
+    spare: Option<Job>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// What the worker owns: the scene, the cameras and the sensor model with its RNG.
+struct Render {
+    scene: Arc<Scene>,
+    mounts: Arc<[(usize, Isometry3<f64>)]>,
+    models: Arc<[CameraModel]>,
+    sensor: SensorModel,
+    rng: ChaCha8Rng,
+    ideal: Vec<f32>,
+}
+
+impl Render {
+    fn frame(&mut self, job: &mut Job) -> Result<(), rpl_raycast::RaycastError> {
+        render_views(&self.scene, &self.mounts, &self.models, &job.poses, &mut self.ideal)?;
+        let pixels = self.ideal.len() / self.models.len();
+        for (i, model) in self.models.iter().enumerate() {
+            let range = i * pixels..(i + 1) * pixels;
+            let (ideal, noisy) = (&self.ideal[range.clone()], &mut job.noisy[range]);
+            self.sensor.apply(ideal, model.far as f32, &mut self.rng, noisy);
+        }
+        Ok(())
+    }
+}
+
+/// The ideal images of every camera (mounted per `mounts` on bodies at `poses`) into `out`.
+fn render_views(
+    scene: &Scene,
+    mounts: &[(usize, Isometry3<f64>)],
+    models: &[CameraModel],
+    poses: &[Isometry3<f64>],
+    out: &mut [f32],
+) -> Result<(), rpl_raycast::RaycastError> {
+    let n = models.len();
+    if n == 0 {
+        return Ok(());
+    }
+    let views: [View; MAX_CAMERAS] = std::array::from_fn(|i| {
+        let (b, m) = mounts[i.min(n - 1)];
+        View { camera: &models[i.min(n - 1)], camera_to_world: poses[b] * m, bodies: poses }
+    });
+    scene.render_views(&views[..n], out, Culling::Bounds)
 }
 
 impl DepthSim {
@@ -225,6 +306,25 @@ impl DepthSim {
         }
         let pixels = cfg.width * cfg.height;
         let n = cfg.cameras.len();
+        let (scene, mounts, models) = (Arc::new(scene), Arc::from(mounts), Arc::from(models));
+        let render = Render {
+            scene: Arc::clone(&scene),
+            mounts: Arc::clone(&mounts),
+            models: Arc::clone(&models),
+            sensor: cfg.sensor(),
+            rng,
+            ideal: vec![0.0; n * pixels],
+        };
+        let worker = Worker::start(
+            render,
+            cfg.render_threads,
+            Job {
+                t: 0.0,
+                poses: vec![Isometry3::identity(); body_ids.len()],
+                noisy: vec![0.0; n * pixels],
+            },
+        )
+        .map_err(|e| err("render_threads", e))?;
         // Frames in flight: latency x rate, plus slack.
         let capacity = (cfg.latency * cfg.rate_hz).ceil() as usize + 2;
         let lines = (0..n)
@@ -238,14 +338,12 @@ impl DepthSim {
             body_ids,
             mounts,
             models,
-            sensor: cfg.sensor(),
             lines,
-            rng,
             ideal: vec![0.0; n * pixels],
-            noisy: vec![0.0; n * pixels],
             out: vec![0.0; pixels],
             next_capture: 0.0,
             captured: 0,
+            worker,
         })
     }
 
@@ -270,55 +368,37 @@ impl DepthSim {
         self.captured
     }
 
-    /// The ideal z-depth images of the current state (camera-major), for tests and tools.
+    /// The ideal z-depth images of the current state (camera-major), for tests and tools
+    /// (rendered on the caller's thread).
     pub fn render_now(&mut self, world: &World) -> Result<&[f32], SimError> {
         world.body_poses(&self.body_ids, &mut self.poses);
-        let n = self.models.len();
-        if n == 0 {
-            return Ok(&self.ideal);
-        }
-        let views: [View; MAX_CAMERAS] = std::array::from_fn(|i| {
-            let (b, m) = self.mounts[i.min(n - 1)];
-            View {
-                camera: &self.models[i.min(n - 1)],
-                camera_to_world: self.poses[b] * m,
-                bodies: &self.poses,
-            }
-        });
-        self.scene
-            .render_views(&views[..n], &mut self.ideal, Culling::Bounds)
-            .map_err(|e| SimError::Config { key: "depth".into(), message: e.to_string() })?;
+        render_views(&self.scene, &self.mounts, &self.models, &self.poses, &mut self.ideal)
+            .map_err(render_error)?;
         Ok(&self.ideal)
     }
 
     /// After a physics step at sim time `t`: captures when a frame is due (every 1/rate s from
-    /// t = 0) and hands every frame whose latency has passed to `deliver`.
+    /// t = 0: the poses go to the render worker) and hands every frame whose latency has passed
+    /// to `deliver` (waiting for the worker when it is one of them).
     pub fn after_step(
         &mut self,
         world: &World,
         t: f64,
         mut deliver: impl FnMut(Frame<'_>),
     ) -> Result<(), SimError> {
-        let pixels = self.cfg.width * self.cfg.height;
         if t + 1e-9 >= self.next_capture {
-            self.render_now(world)?;
-            for (i, line) in self.lines.iter_mut().enumerate() {
-                let range = i * pixels..(i + 1) * pixels;
-                let far = self.models[i].far as f32;
-                self.sensor.apply(
-                    &self.ideal[range.clone()],
-                    far,
-                    &mut self.rng,
-                    &mut self.noisy[range.clone()],
-                );
-                // A full line drops its oldest frame, which the delivery below would skip anyway.
-                let _ = line.push(t, &self.noisy[range]);
-            }
+            // One frame in flight: a capture waits for the previous frame.
+            self.collect()?;
+            world.body_poses(&self.body_ids, &mut self.poses);
+            self.worker.send(t, &self.poses).map_err(render_error)?;
             self.captured += 1;
             self.next_capture += 1.0 / self.cfg.rate_hz;
             if self.next_capture <= t {
                 self.next_capture = t + 1.0 / self.cfg.rate_hz;
             }
+        }
+        if self.worker.pending.is_some_and(|c| c + self.cfg.latency <= t + 1e-9) {
+            self.collect()?;
         }
         for (i, line) in self.lines.iter_mut().enumerate() {
             if let Some(stamp) = line.pop_due(t, &mut self.out) {
@@ -326,6 +406,89 @@ impl DepthSim {
             }
         }
         Ok(())
+    }
+
+    /// Waits for the frame in flight, if any, and queues it on the delay lines.
+    fn collect(&mut self) -> Result<(), SimError> {
+        let Some((job, r)) = self.worker.wait().map_err(render_error)? else { return Ok(()) };
+        if let Err(e) = r {
+            self.worker.spare = Some(job);
+            return Err(render_error(e));
+        }
+        let pixels = self.cfg.width * self.cfg.height;
+        for (i, line) in self.lines.iter_mut().enumerate() {
+            // A full line drops its oldest frame, which the delivery would skip anyway.
+            let _ = line.push(job.t, &job.noisy[i * pixels..(i + 1) * pixels]);
+        }
+        self.worker.spare = Some(job);
+        Ok(())
+    }
+}
+
+fn render_error(e: rpl_raycast::RaycastError) -> SimError {
+    SimError::Config { key: "depth".into(), message: e.to_string() }
+}
+
+impl Worker {
+    fn start(mut render: Render, threads: usize, spare: Job) -> Result<Worker, String> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("depth-render-{i}"))
+            .build()
+            .map_err(|e| e.to_string())?;
+        let (jobs, rx) = mpsc::channel::<Job>();
+        let (tx, done) = mpsc::channel::<Done>();
+        let thread = std::thread::Builder::new()
+            .name("depth-render".into())
+            .spawn(move || {
+                for mut job in rx {
+                    let r = pool.install(|| render.frame(&mut job));
+                    if tx.send((job, r)).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| e.to_string())?;
+        Ok(Worker {
+            jobs: Some(jobs),
+            done,
+            pending: None,
+            spare: Some(spare),
+            thread: Some(thread),
+        })
+    }
+
+    /// Hands the frame captured at `t` with `poses` to the worker (none may be in flight).
+    fn send(&mut self, t: f64, poses: &[Isometry3<f64>]) -> Result<(), rpl_raycast::RaycastError> {
+        let gone =
+            || rpl_raycast::RaycastError::View { index: 0, reason: "render worker stopped".into() };
+        let mut job = self.spare.take().ok_or_else(gone)?;
+        job.t = t;
+        job.poses.copy_from_slice(poses);
+        self.jobs.as_ref().ok_or_else(gone)?.send(job).map_err(|_| gone())?;
+        self.pending = Some(t);
+        Ok(())
+    }
+
+    /// The frame in flight and how its render went, once done (blocks), or `None` when there
+    /// is none.
+    fn wait(&mut self) -> Result<Option<Done>, rpl_raycast::RaycastError> {
+        if self.pending.take().is_none() {
+            return Ok(None);
+        }
+        self.done.recv().map(Some).map_err(|_| rpl_raycast::RaycastError::View {
+            index: 0,
+            reason: "render worker stopped".into(),
+        })
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.jobs = None; // ends the worker's loop
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 

@@ -141,3 +141,57 @@ fn a_camera_on_an_unknown_body_is_refused_naming_the_key() {
     let e = DepthSim::new(&cfg, &w).err().expect("refused").to_string();
     assert!(e.contains("depth.cameras[1].body") && e.contains("head_link"), "{e}");
 }
+
+#[test]
+fn a_frame_shows_the_state_at_its_capture_however_late_it_is_delivered() {
+    // Motors off: the robot falls, so the state 20 ms after a capture looks different.
+    let limp: Vec<PdTarget> =
+        hold(&world()).into_iter().map(|t| PdTarget { enabled: false, ..t }).collect();
+    let mut w = world();
+    let mut late = DepthSim::new(&cameras("latency: 0.02\nrender_threads: 2"), &w).expect("late");
+    // The reference: the ideal front image of every recent state, rendered on this thread.
+    let mut probe = DepthSim::new(&cameras(""), &w).expect("probe");
+    let n = 240 * 135;
+    let mut recent: std::collections::VecDeque<(f64, Vec<f32>)> = Default::default();
+    let mut checked = 0;
+    for k in 1..=100 {
+        w.step_targets(&limp);
+        let t = k as f64 * 0.005;
+        recent.push_back((t, probe.render_now(&w).expect("probe")[..n].to_vec()));
+        if recent.len() > 8 {
+            recent.pop_front();
+        }
+        let mut frames = Vec::new();
+        late.after_step(&w, t, |f| {
+            if f.camera == 0 {
+                frames.push((f.stamp, f.data.to_vec()));
+            }
+        })
+        .expect("late");
+        for (stamp, img) in frames {
+            assert!((t - stamp - 0.02).abs() < 0.0026, "captured {stamp}, delivered {t}");
+            let (_, ideal) = recent.iter().find(|(s, _)| (s - stamp).abs() < 1e-9).expect("state");
+            // No noise or dropout: the sensor only applies the ZED conventions.
+            let want = |d: f32| {
+                if !d.is_finite() || d >= 5.0 {
+                    f32::INFINITY
+                } else if d < 0.3 {
+                    f32::NEG_INFINITY
+                } else {
+                    d
+                }
+            };
+            assert!(
+                img.iter().zip(ideal).all(|(a, &d)| a.to_bits() == want(d).to_bits()),
+                "frame {stamp}: not the state at its capture"
+            );
+            let (_, now) = recent.back().expect("now");
+            let moved = ideal.iter().zip(now).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+            if stamp > 0.15 {
+                assert!(moved > 500, "frame {stamp}: the robot barely moved ({moved} pixels)");
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 5);
+}
