@@ -119,4 +119,4 @@ def test_zed_sdk_cameras_need_the_sdk_build_and_well_formed_sources(tmp_path):
         cfg = tmp_path / "driver.yaml"
         cfg.write_text(f"driver:\n  cameras:\n    - {cam}\n")
         r = subprocess.run([driver, "--config", str(cfg), *net], capture_output=True, text=True, timeout=60)
-        assert r.returncode != 0 and f"driver.{want}" in r.stderr, r.stderr
+        assert r.returncode != 0 and f"key `driver.{want}`:" in r.stderr, r.stderr

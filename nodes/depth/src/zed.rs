@@ -58,7 +58,8 @@ impl ZedDepthMode {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZedSdkCamera {
-    /// The SDK's camera id (0..32; the device index when `serial` is 0), one per camera.
+    /// The SDK's camera id (0..4, as many as its C API holds; the device index when `serial`
+    /// is 0), one per camera.
     pub device: u32,
     /// Serial number of the camera to open (0: by `device`).
     #[serde(default)]
@@ -101,8 +102,8 @@ fn default_size() -> [u32; 2] {
 
 impl Validate for ZedSdkCamera {
     fn validate(&self) -> Result<(), KeyError> {
-        if self.device >= 32 {
-            return Err(KeyError::new("device", "must be < 32"));
+        if self.device >= 4 {
+            return Err(KeyError::new("device", "must be < 4 (the SDK's C API holds 4 cameras)"));
         }
         if !(1..=120).contains(&self.fps) {
             return Err(KeyError::new("fps", "must be in 1..=120"));
@@ -200,7 +201,7 @@ mod tests {
         assert_eq!((ok.fps, ok.size, ok.resolution), (15, [240, 135], ZedResolution::Vga));
         assert!(ok.validate().is_ok());
         for (yaml, key) in [
-            ("device: 32", "device"),
+            ("device: 4", "device"),
             ("{device: 0, fps: 0}", "fps"),
             ("{device: 0, min_depth: 0}", "min_depth"),
             ("{device: 0, max_depth: 0.2}", "max_depth"),

@@ -74,7 +74,7 @@ struct Camera {
 impl Camera {
     fn open(cfg: &ZedSdkCamera) -> Result<Camera, ZedError> {
         let [w, h] = cfg.size;
-        // SAFETY: plain values in; the shim checks the id range and sizes.
+        // SAFETY: plain values in; the shim refuses ids outside its 4 slots and empty sizes.
         check(unsafe {
             rpl_zed_open(
                 cfg.device as c_int,
@@ -134,13 +134,15 @@ pub struct ZedStats {
     pub errors: AtomicU64,
 }
 
-/// The driver loop's end of a camera thread.
+/// The driver loop's end of a camera thread (dropping it stops the thread, which closes the
+/// camera, and waits for it).
 pub struct ZedSource {
     slot: Arc<Mutex<Option<Image>>>,
     wake: mio::net::UnixStream,
     /// Counters of the thread.
     pub stats: Arc<ZedStats>,
     alive: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl ZedSource {
@@ -155,10 +157,16 @@ impl ZedSource {
         let frame_id =
             cfg.frame_id.clone().unwrap_or_else(|| format!("{name}_left_camera_optical_frame"));
         let (s, st, a, name) = (slot.clone(), stats.clone(), alive.clone(), name.to_string());
-        std::thread::Builder::new()
+        let thread = std::thread::Builder::new()
             .name(format!("zed-{name}"))
             .spawn(move || run(&name, &cfg, &frame_id, &s, &st, &a, tx))?;
-        Ok(ZedSource { slot, wake: mio::net::UnixStream::from_std(rx), stats, alive })
+        Ok(ZedSource {
+            slot,
+            wake: mio::net::UnixStream::from_std(rx),
+            stats,
+            alive,
+            thread: Some(thread),
+        })
     }
 
     /// The socket to register with the node's waiter.
@@ -177,6 +185,10 @@ impl ZedSource {
 impl Drop for ZedSource {
     fn drop(&mut self) {
         self.alive.store(false, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark(); // cuts a back-off pause short
+            let _ = t.join(); // at most the grab in progress
+        }
     }
 }
 
@@ -198,7 +210,7 @@ fn run(
             Err(e) => {
                 stats.errors.fetch_add(1, Ordering::Relaxed);
                 tracing::warn!(camera = name, error = %e, "ZED open failed; retrying in {pause:?}");
-                std::thread::sleep(pause);
+                std::thread::park_timeout(pause);
                 pause = (pause * 2).min(Duration::from_secs(5));
                 continue;
             }
@@ -232,7 +244,7 @@ fn run(
                     failures += 1;
                     stats.errors.fetch_add(1, Ordering::Relaxed);
                     tracing::warn!(camera = name, error = %e, "ZED grab failed");
-                    std::thread::sleep(Duration::from_millis(20));
+                    std::thread::park_timeout(Duration::from_millis(20));
                 }
             }
         }

@@ -70,3 +70,23 @@ fn malformed_replayed_or_unknown_frames_are_refused_and_counted() {
     };
     assert_eq!(dup.validate().map_err(|e| e.key), Err("cameras[1]".to_string()));
 }
+
+#[test]
+fn cameras_need_one_source_and_distinct_sdk_devices() {
+    let zed = |device| Some(serde_yaml_ng::from_str(&format!("device: {device}")).expect("zed"));
+    let cam = |n: &str, input: Option<String>, zed| DriverCamera {
+        name: n.into(),
+        input,
+        zed,
+        output: format!("/rpl/depth/{n}"),
+    };
+    let check = |cameras| DriverConfig { cameras, window: 10 }.validate().map_err(|e| e.key);
+    assert_eq!(check(vec![cam("front", None, zed(0)), cam("rear", None, zed(1))]), Ok(()));
+    assert_eq!(
+        check(vec![cam("front", None, zed(0)), cam("rear", None, zed(0))]),
+        Err("cameras[1].zed.device".into())
+    );
+    assert_eq!(check(vec![cam("front", None, None)]), Err("cameras[0]".into()));
+    assert_eq!(check(vec![cam("front", Some("/f".into()), zed(0))]), Err("cameras[0]".into()));
+    assert_eq!(check(vec![cam("front", None, zed(7))]), Err("cameras[0].zed.device".into()));
+}

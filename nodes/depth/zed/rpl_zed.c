@@ -28,12 +28,15 @@ static enum SL_DEPTH_MODE depth_mode(int code) {
     }
 }
 
-static void *mats[32];
+/* The C API holds this many cameras (MAX_CAMERA_PLUGIN in its default build). */
+#define SLOTS 4
+static void *mats[SLOTS];
 
 int rpl_zed_open(int id, unsigned int serial, int res, int fps, int mode, float min_m,
                  float max_m, int width, int height) {
-    if (id < 0 || id >= 32 || width <= 0 || height <= 0) return -100;
-    if (!sl_create_camera(id)) return -101;
+    if (id < 0 || id >= SLOTS || width <= 0 || height <= 0) return -100;
+    /* False when the slot exists already (a reopen after a close): the slot is reused. */
+    (void)sl_create_camera(id);
     struct SL_InitParameters p;
     memset(&p, 0, sizeof p);
     p.input_type = SL_INPUT_TYPE_USB;
@@ -42,7 +45,7 @@ int rpl_zed_open(int id, unsigned int serial, int res, int fps, int mode, float 
     p.camera_device_id = id;
     p.camera_image_flip = SL_FLIP_MODE_AUTO;
     p.depth_mode = depth_mode(mode);
-    p.depth_stabilization = 1;
+    p.depth_stabilization = 30; /* 0-100 since SDK 4; 30 is the SDK's default */
     p.depth_minimum_distance = min_m;
     p.depth_maximum_distance = max_m;
     p.coordinate_unit = SL_UNIT_METER;
@@ -53,9 +56,16 @@ int rpl_zed_open(int id, unsigned int serial, int res, int fps, int mode, float 
     p.enable_image_enhancement = true;
     p.open_timeout_sec = 5.0f;
     int err = sl_open_camera(id, &p, serial, "", "", 0, 0, "", "", "");
-    if (err != 0) return err;
+    if (err != 0) {
+        sl_close_camera(id);
+        return err;
+    }
     mats[id] = sl_mat_create_new(width, height, SL_MAT_TYPE_F32_C1, SL_MEM_CPU);
-    return mats[id] ? 0 : -102;
+    if (!mats[id]) {
+        sl_close_camera(id);
+        return -102;
+    }
+    return 0;
 }
 
 /* Grabs a frame and copies its depth (metres, width x height, the ZED's NaN / -inf / +inf for
@@ -63,7 +73,7 @@ int rpl_zed_open(int id, unsigned int serial, int res, int fps, int mode, float 
  * time (ns since the epoch). Runtime settings are the SDK's documented defaults (confidence
  * 95, texture confidence 100, saturated areas removed, no fill); fields not named stay zero. */
 int rpl_zed_grab_depth(int id, float *out, int width, int height, unsigned long long *stamp_ns) {
-    if (id < 0 || id >= 32 || !mats[id]) return -100;
+    if (id < 0 || id >= SLOTS || !mats[id]) return -100;
     struct SL_RuntimeParameters rt;
     memset(&rt, 0, sizeof rt);
     rt.reference_frame = SL_REFERENCE_FRAME_CAMERA;
@@ -89,7 +99,7 @@ int rpl_zed_grab_depth(int id, float *out, int width, int height, unsigned long 
  * retrieved size) and that resolution. */
 int rpl_zed_intrinsics(int id, float *fx, float *fy, float *cx, float *cy, int *width,
                        int *height) {
-    if (id < 0 || id >= 32 || !mats[id]) return -100;
+    if (id < 0 || id >= SLOTS || !mats[id]) return -100;
     struct SL_CameraInformation *info = sl_get_camera_information(id, 0, 0);
     if (!info) return -105;
     struct SL_CameraParameters *l = &info->camera_configuration.calibration_parameters.left_cam;
@@ -103,7 +113,7 @@ int rpl_zed_intrinsics(int id, float *fx, float *fy, float *cx, float *cy, int *
 }
 
 void rpl_zed_close(int id) {
-    if (id < 0 || id >= 32) return;
+    if (id < 0 || id >= SLOTS) return;
     if (mats[id]) sl_mat_free(mats[id], SL_MEM_CPU);
     mats[id] = NULL;
     sl_close_camera(id);
