@@ -196,7 +196,7 @@ type Done = (Job, Result<(), rpl_raycast::RaycastError>);
 
 /// The render thread and the frame it is working on.
 struct Worker {
-    jobs: Option<mpsc::Sender<Job>>,
+    jobs: Option<mpsc::SyncSender<Job>>,
     done: mpsc::Receiver<Done>,
     /// Capture time of the frame in flight.
     pending: Option<f64>,
@@ -217,6 +217,9 @@ struct Render {
 
 impl Render {
     fn frame(&mut self, job: &mut Job) -> Result<(), rpl_raycast::RaycastError> {
+        if self.models.is_empty() {
+            return Ok(());
+        }
         render_views(&self.scene, &self.mounts, &self.models, &job.poses, &mut self.ideal)?;
         let pixels = self.ideal.len() / self.models.len();
         for (i, model) in self.models.iter().enumerate() {
@@ -390,7 +393,7 @@ impl DepthSim {
             // One frame in flight: a capture waits for the previous frame.
             self.collect()?;
             world.body_poses(&self.body_ids, &mut self.poses);
-            self.worker.send(t, &self.poses).map_err(render_error)?;
+            self.worker.send(t, &self.poses)?;
             self.captured += 1;
             self.next_capture += 1.0 / self.cfg.rate_hz;
             if self.next_capture <= t {
@@ -410,7 +413,7 @@ impl DepthSim {
 
     /// Waits for the frame in flight, if any, and queues it on the delay lines.
     fn collect(&mut self) -> Result<(), SimError> {
-        let Some((job, r)) = self.worker.wait().map_err(render_error)? else { return Ok(()) };
+        let Some((job, r)) = self.worker.wait()? else { return Ok(()) };
         if let Err(e) = r {
             self.worker.spare = Some(job);
             return Err(render_error(e));
@@ -426,7 +429,7 @@ impl DepthSim {
 }
 
 fn render_error(e: rpl_raycast::RaycastError) -> SimError {
-    SimError::Config { key: "depth".into(), message: e.to_string() }
+    SimError::Render(e.to_string())
 }
 
 impl Worker {
@@ -436,8 +439,9 @@ impl Worker {
             .thread_name(|i| format!("depth-render-{i}"))
             .build()
             .map_err(|e| e.to_string())?;
-        let (jobs, rx) = mpsc::channel::<Job>();
-        let (tx, done) = mpsc::channel::<Done>();
+        // One frame in flight: bounded channels of one slot, allocated here once.
+        let (jobs, rx) = mpsc::sync_channel::<Job>(1);
+        let (tx, done) = mpsc::sync_channel::<Done>(1);
         let thread = std::thread::Builder::new()
             .name("depth-render".into())
             .spawn(move || {
@@ -459,27 +463,23 @@ impl Worker {
     }
 
     /// Hands the frame captured at `t` with `poses` to the worker (none may be in flight).
-    fn send(&mut self, t: f64, poses: &[Isometry3<f64>]) -> Result<(), rpl_raycast::RaycastError> {
-        let gone =
-            || rpl_raycast::RaycastError::View { index: 0, reason: "render worker stopped".into() };
-        let mut job = self.spare.take().ok_or_else(gone)?;
+    fn send(&mut self, t: f64, poses: &[Isometry3<f64>]) -> Result<(), SimError> {
+        let mut job = self.spare.take().ok_or(SimError::RenderWorkerLost)?;
         job.t = t;
         job.poses.copy_from_slice(poses);
-        self.jobs.as_ref().ok_or_else(gone)?.send(job).map_err(|_| gone())?;
+        let jobs = self.jobs.as_ref().ok_or(SimError::RenderWorkerLost)?;
+        jobs.send(job).map_err(|_| SimError::RenderWorkerLost)?;
         self.pending = Some(t);
         Ok(())
     }
 
     /// The frame in flight and how its render went, once done (blocks), or `None` when there
     /// is none.
-    fn wait(&mut self) -> Result<Option<Done>, rpl_raycast::RaycastError> {
+    fn wait(&mut self) -> Result<Option<Done>, SimError> {
         if self.pending.take().is_none() {
             return Ok(None);
         }
-        self.done.recv().map(Some).map_err(|_| rpl_raycast::RaycastError::View {
-            index: 0,
-            reason: "render worker stopped".into(),
-        })
+        self.done.recv().map(Some).map_err(|_| SimError::RenderWorkerLost)
     }
 }
 

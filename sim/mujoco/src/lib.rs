@@ -55,4 +55,10 @@ pub enum SimError {
     /// The terrain could not be added to the model.
     #[error("terrain: {0}")]
     Terrain(String),
+    /// A depth frame could not be rendered (e.g. non-finite poses).
+    #[error("depth render: {0}")]
+    Render(String),
+    /// The depth render worker is gone (it panicked): no more frames will come.
+    #[error("depth render worker stopped")]
+    RenderWorkerLost,
 }

@@ -166,7 +166,8 @@ fn drain_commands(sim: &mut Sim, io: &mut Io) -> usize {
     n
 }
 
-fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) {
+/// Publishes the state (and depth frames that are due); only a lost render worker is fatal.
+fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) -> anyhow::Result<()> {
     let stamp = Time::from_secs_f64(sim.world().time());
     let ok = [
         io.lowstate.publish(*sim.lowstate()).is_ok(),
@@ -194,12 +195,17 @@ fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) {
                 infos[f.camera].publish(camera_info(stamp, &frames[f.camera], c)).is_err(),
             );
         });
-        if let Err(e) = r {
-            tracing::warn!(error = %e, "depth frame not rendered");
-            failed += 1;
+        match r {
+            Err(e @ rpl_sim::SimError::RenderWorkerLost) => return Err(e.into()),
+            Err(e) => {
+                tracing::warn!(error = %e, "depth frame not rendered");
+                failed += 1;
+            }
+            Ok(()) => {}
         }
         stats.publish_failures += failed;
     }
+    Ok(())
 }
 
 fn odometry(stamp: Time, b: &BaseState) -> Odometry {
@@ -281,7 +287,7 @@ fn lockstep(
     }
     tracing::info!("controller found; lockstep running");
     let timeout = Duration::from_secs_f64(cfg.timeout);
-    publish(sim, io, stats);
+    publish(sim, io, stats)?;
     while !done(sim) {
         let deadline = Instant::now() + timeout;
         loop {
@@ -304,7 +310,7 @@ fn lockstep(
             }
         }
         sim.advance();
-        publish(sim, io, stats);
+        publish(sim, io, stats)?;
     }
     Ok(())
 }
@@ -324,12 +330,12 @@ fn realtime(
     }
     let dt = Duration::from_secs_f64(sim.config().timestep);
     let start = Instant::now();
-    publish(sim, io, stats);
+    publish(sim, io, stats)?;
     let mut k: u32 = 0;
     while !done(sim) {
         drain_commands(sim, io);
         sim.advance();
-        publish(sim, io, stats);
+        publish(sim, io, stats)?;
         k = k.wrapping_add(1);
         let next = start + dt * k;
         let now = Instant::now();
