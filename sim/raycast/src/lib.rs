@@ -402,7 +402,8 @@ impl Scene {
     /// in order (all views must share the image size). Per pixel: the robot's bodies first, each
     /// with the ray moved into its frame and the closest hit so far as the bound, then the
     /// terrain within that bound; depth clipped at the far plane. Parallel over bands of rows of
-    /// every image (rayon); nothing is allocated.
+    /// every image (rayon); nothing is allocated once the scene's tile-list buffers have grown
+    /// to the views in flight (the first frames).
     pub fn render_views(
         &self,
         views: &[View<'_>],

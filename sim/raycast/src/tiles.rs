@@ -61,23 +61,26 @@ fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Clips the convex polygon `poly[..n]` to `m . p >= 0` into `out`; returns its vertex count.
-fn clip(poly: &[V3], m: V3, out: &mut [V3; 8]) -> usize {
+/// Clips the convex polygon `poly` to `m . p >= 0` into `out`; returns its vertex count, or
+/// `None` if rounding made it more than `out` holds (exact clipping of a triangle by four
+/// planes gives at most 7).
+fn clip(poly: &[V3], m: V3, out: &mut [V3; 8]) -> Option<usize> {
     let mut k = 0;
     for i in 0..poly.len() {
         let (p, q) = (poly[i], poly[(i + 1) % poly.len()]);
         let (sp, sq) = (dot(m, p), dot(m, q));
         if sp >= 0.0 {
-            out[k] = p;
+            *out.get_mut(k)? = p;
             k += 1;
         }
         if (sp >= 0.0) != (sq >= 0.0) {
             let t = sp / (sp - sq);
-            out[k] = [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2])];
+            *out.get_mut(k)? =
+                [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2])];
             k += 1;
         }
     }
-    k
+    Some(k)
 }
 
 impl Bins {
@@ -125,25 +128,28 @@ impl Bins {
             let mut poly = [[0.0; 3]; 8];
             let mut tmp = [[0.0; 3]; 8];
             poly[..3].copy_from_slice(&[a, b, c]);
-            let mut n = 3;
+            let mut n = Some(3);
             for m in &sides {
-                n = clip(&poly[..n], *m, &mut tmp);
-                poly[..n].copy_from_slice(&tmp[..n]);
-                if n == 0 {
-                    break;
+                let Some(k) = n.filter(|&k| k > 0) else { break };
+                n = clip(&poly[..k], *m, &mut tmp);
+                if let Some(k) = n {
+                    poly[..k].copy_from_slice(&tmp[..k]);
                 }
             }
-            if n == 0 {
-                continue;
-            }
-            let zmin = poly[..n].iter().fold(f64::INFINITY, |z, p| z.min(p[2])).max(0.0);
+            // A clip that rounding overflowed lists the whole triangle everywhere.
+            let (zmin, visible) = match n {
+                Some(0) => continue,
+                Some(n) => (poly[..n].iter().fold(f64::INFINITY, |z, p| z.min(p[2])), &poly[..n]),
+                None => (a[2].min(b[2]).min(c[2]), &poly[..0]),
+            };
+            let zmin = zmin.max(0.0);
             if zmin >= far {
                 continue;
             }
-            let rect = if zmin > EPS_Z {
+            let rect = if zmin > EPS_Z && !visible.is_empty() {
                 let (mut u0, mut u1, mut v0, mut v1) =
                     (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-                for p in &poly[..n] {
+                for p in visible {
                     let (u, v) = (cam.fx * p[0] / p[2] + cam.cx, cam.fy * p[1] / p[2] + cam.cy);
                     (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
                 }

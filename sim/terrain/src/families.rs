@@ -29,7 +29,7 @@ pub enum Family {
 }
 
 impl Family {
-    /// Every family.
+    /// Every family (a new one fails to compile until it is added: see `_every_family`).
     pub const ALL: [Family; 7] = [
         Family::Flat,
         Family::SlopeUp,
@@ -39,6 +39,20 @@ impl Family {
         Family::SteppingStones,
         Family::Course,
     ];
+}
+
+/// Every variant with its place in [`Family::ALL`]: a new family does not compile until it is
+/// given a place here, next to the list it must join (the tests check the list against it).
+const fn _every_family(f: Family) -> usize {
+    match f {
+        Family::Flat => 0,
+        Family::SlopeUp => 1,
+        Family::SlopeDown => 2,
+        Family::StairsUp => 3,
+        Family::StairsDown => 4,
+        Family::SteppingStones => 5,
+        Family::Course => 6,
+    }
 }
 
 /// Parameters of a terrain. Ranges follow the paper; `level` interpolates from the easiest (0)
@@ -329,6 +343,13 @@ mod tests {
 
     fn spec(family: Family, level: f64, seed: u64) -> TerrainSpec {
         TerrainSpec { family, level, seed, ..TerrainSpec::default() }
+    }
+
+    #[test]
+    fn every_family_is_listed_once_in_order() {
+        for (i, f) in Family::ALL.iter().enumerate() {
+            assert_eq!(_every_family(*f), i, "{f:?}");
+        }
     }
 
     #[test]
