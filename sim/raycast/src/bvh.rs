@@ -251,6 +251,41 @@ impl Bvh {
     }
 }
 
+impl Bvh {
+    /// Calls `f` with every triangle in a leaf whose box is not wholly outside one of `planes`
+    /// (`n . p + w >= 0` inside, as `[n, w]`): every triangle that can meet the inside of all
+    /// of them, and a few more.
+    pub fn visit(&self, planes: &[[f32; 4]], mut f: impl FnMut(&[[f32; 3]; 3])) {
+        let outside = |n: &Node| {
+            planes.iter().any(|p| {
+                let far = |a: usize| if p[a] >= 0.0 { n.hi[a] } else { n.lo[a] };
+                p[0] * far(0) + p[1] * far(1) + p[2] * far(2) + p[3] < 0.0
+            })
+        };
+        if self.nodes.is_empty() {
+            return;
+        }
+        let mut stack = [0u32; MAX_DEPTH + 4];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let i = stack[sp] as usize;
+            let n = &self.nodes[i];
+            if outside(n) {
+                continue;
+            }
+            if n.count > 0 {
+                self.tris[n.start as usize..(n.start + n.count) as usize].iter().for_each(&mut f);
+            } else {
+                // Depth is bounded by the build, so the stack cannot overflow.
+                stack[sp] = (i + 1) as u32;
+                stack[sp + 1] = n.start;
+                sp += 2;
+            }
+        }
+    }
+}
+
 /// Entry time of the ray into the node's box within `[0, max]`.
 #[inline(always)]
 fn slab(n: &Node, o: [f32; 3], inv: [f32; 3], max: f32) -> Option<f32> {

@@ -221,8 +221,8 @@ pub struct Scene {
     /// the terrain's few, large, overlapping triangles better than [`bvh::Bvh`], which is tuned
     /// for the bodies' many small ones).
     terrain: TriMesh,
-    /// The terrain's triangles (world frame), for the per-view tile lists.
-    terrain_tris: Vec<[[f32; 3]; 3]>,
+    /// The terrain's triangles (world frame) in our hierarchy, for the per-view tile lists.
+    terrain_bvh: bvh::Bvh,
     /// Lowest and highest terrain z.
     terrain_z: (f32, f32),
     bodies: Vec<Body>,
@@ -318,7 +318,7 @@ impl Scene {
         let terrain_z = v
             .iter()
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
-        let terrain_tris = terrain.faces.iter().map(|f| f.map(|i| v[i as usize])).collect();
+        let terrain_bvh = bvh::Bvh::new(&v, &terrain.faces);
         let vertices = v.iter().map(|p| Vector::new(p[0], p[1], p[2])).collect();
         let terrain = TriMesh::new(vertices, terrain.faces.clone())
             .map_err(|e| RaycastError::Mesh(format!("terrain: {e:?}")))?;
@@ -342,7 +342,7 @@ impl Scene {
                 Ok(Body { name: b.name.clone(), bvh, corners })
             })
             .collect::<Result<_, RaycastError>>()?;
-        Ok(Scene { terrain, terrain_tris, terrain_z, bodies, bins: Mutex::new(Vec::new()) })
+        Ok(Scene { terrain, terrain_bvh, terrain_z, bodies, bins: Mutex::new(Vec::new()) })
     }
 
     /// The terrain height under each point of `grid` centred at `base_xy` and turned by `yaw`
@@ -464,7 +464,7 @@ impl Scene {
     fn bins_for(&self, view: &View<'_>) -> tiles::Bins {
         let mut b = self.bins.lock().unwrap_or_else(|e| e.into_inner()).pop().unwrap_or_default();
         let (rot, origin) = to_f32(&view.camera_to_world);
-        b.build(&self.terrain_tris, &rot, origin, view.camera);
+        b.build(&self.terrain_bvh, &rot, origin, view.camera);
         b
     }
 

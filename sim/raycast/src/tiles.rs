@@ -15,7 +15,7 @@
 
 use parry3d::math::{Matrix, Vector};
 
-use crate::CameraModel;
+use crate::{CameraModel, bvh::Bvh};
 
 /// Side of a square tile (pixels).
 pub const TILE: usize = 8;
@@ -84,15 +84,10 @@ fn clip(poly: &[V3], m: V3, out: &mut [V3; 8]) -> Option<usize> {
 }
 
 impl Bins {
-    /// Sets up `tris` (world frame) for the view of a camera with `cam` intrinsics whose
-    /// optical frame is `rot` / `origin` in the world.
-    pub fn build(
-        &mut self,
-        tris: &[[[f32; 3]; 3]],
-        rot: &Matrix,
-        origin: Vector,
-        cam: &CameraModel,
-    ) {
+    /// Sets up the triangles of `terrain` (world frame) that can be in view (its hierarchy
+    /// walked against the image's pyramid and far plane) for the view of a camera with `cam`
+    /// intrinsics whose optical frame is `rot` / `origin` in the world.
+    pub fn build(&mut self, terrain: &Bvh, rot: &Matrix, origin: Vector, cam: &CameraModel) {
         let tiles_x = cam.width.div_ceil(TILE);
         let tiles_y = cam.height.div_ceil(TILE);
         self.tiles_x = tiles_x;
@@ -112,17 +107,34 @@ impl Bins {
         let (yt, yb) = (-cam.cy / cam.fy, (cam.height as f64 - cam.cy) / cam.fy);
         let sides = [[1.0, 0.0, -xl], [-1.0, 0.0, xr], [0.0, 1.0, -yt], [0.0, -1.0, yb]];
         let far = cam.far;
-        for t in tris {
+        // The world planes of the pyramid and the far plane, for the terrain's hierarchy.
+        let world = |m: V3, w: f64| {
+            let n = [
+                r[0][0] * m[0] + r[1][0] * m[1] + r[2][0] * m[2],
+                r[0][1] * m[0] + r[1][1] * m[1] + r[2][1] * m[2],
+                r[0][2] * m[0] + r[1][2] * m[1] + r[2][2] * m[2],
+            ];
+            [n[0] as f32, n[1] as f32, n[2] as f32, (w - dot(n, o)) as f32]
+        };
+        let planes = [
+            world(sides[0], 0.0),
+            world(sides[1], 0.0),
+            world(sides[2], 0.0),
+            world(sides[3], 0.0),
+            world([0.0, 0.0, -1.0], far),
+        ];
+        let staged = &mut self.staged;
+        terrain.visit(&planes, |t| {
             let (a, b, c) = (to_cam(&t[0]), to_cam(&t[1]), to_cam(&t[2]));
             if a[2].min(b[2]).min(c[2]) >= far
                 || sides.iter().any(|m| dot(*m, a) < 0.0 && dot(*m, b) < 0.0 && dot(*m, c) < 0.0)
             {
-                continue; // beyond the far plane or wholly outside one side of the image
+                return; // beyond the far plane or wholly outside one side of the image
             }
             let (nbc, nca, nab) = (cross(b, c), cross(c, a), cross(a, b));
             let det = dot(a, nbc);
             if det == 0.0 || !det.is_finite() {
-                continue; // its plane holds the camera: rays can only graze it
+                return; // its plane holds the camera: rays can only graze it
             }
             // The part inside the image's pyramid (which lies in z >= 0).
             let mut poly = [[0.0; 3]; 8];
@@ -138,13 +150,13 @@ impl Bins {
             }
             // A clip that rounding overflowed lists the whole triangle everywhere.
             let (zmin, visible) = match n {
-                Some(0) => continue,
+                Some(0) => return,
                 Some(n) => (poly[..n].iter().fold(f64::INFINITY, |z, p| z.min(p[2])), &poly[..n]),
                 None => (a[2].min(b[2]).min(c[2]), &poly[..0]),
             };
             let zmin = zmin.max(0.0);
             if zmin >= far {
-                continue;
+                return;
             }
             let rect = if zmin > EPS_Z && !visible.is_empty() {
                 let (mut u0, mut u1, mut v0, mut v1) =
@@ -159,7 +171,7 @@ impl Bins {
                 let (i0, i1, j0, j1) =
                     (lo(u0, cam.width), hi(u1, cam.width), lo(v0, cam.height), hi(v1, cam.height));
                 if i0 >= i1 || j0 >= j1 {
-                    continue;
+                    return;
                 }
                 [i0 / TILE, i1.div_ceil(TILE), j0 / TILE, j1.div_ceil(TILE)]
             } else {
@@ -174,8 +186,8 @@ impl Bins {
                 det: det.abs() as f32,
                 zmin: zmin as f32,
             };
-            self.staged.push((tri, rect.map(|x| x as u16)));
-        }
+            staged.push((tri, rect.map(|x| x as u16)));
+        });
         self.staged.sort_unstable_by(|a, b| a.0.zmin.total_cmp(&b.0.zmin));
         let tiles = tiles_x * tiles_y;
         self.offsets.clear();
