@@ -339,3 +339,14 @@ def test_ros2_launch_files_name_existing_configs():
         assert configs, f
         for c in configs:
             assert (REPO / "config" / c).is_file(), f"{f.name}: {c}"
+
+
+def test_profiles_by_name_come_from_the_tree_rpl_root_names(tmp_path):
+    """`rpl-launch --profile NAME` looks in `$RPL_ROOT/config/launch` (the tree setup.sh runs
+    from), so a binary built by another clone sharing the target dir still finds this tree's."""
+    (tmp_path / "config" / "launch").mkdir(parents=True)
+    (tmp_path / "config" / "launch" / "only_here.yaml").write_text("launch: {}\n")
+    env = dict(os.environ, RPL_ROOT=str(tmp_path))
+    r = subprocess.run([str(bin_dir() / "rpl-launch"), "--profile", "nowhere"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode != 0 and "(known: only_here)" in r.stderr, r.stderr

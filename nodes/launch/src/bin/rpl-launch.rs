@@ -85,9 +85,14 @@ struct Args {
     log: Option<String>,
 }
 
-/// The source tree's config folder (profiles and scenarios by name).
+/// The source tree's config folder (profiles and scenarios by name): `$RPL_ROOT/config` (the
+/// tree `launch_scripts/setup.sh` runs from), else the tree this binary was built from (which a
+/// target dir shared by several clones may have built from another clone).
 fn config_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+    std::env::var_os("RPL_ROOT")
+        .map(|r| PathBuf::from(r).join("config"))
+        .filter(|p| p.is_dir())
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
 }
 
 fn resolve(arg: &str, folder: &str) -> anyhow::Result<PathBuf> {
