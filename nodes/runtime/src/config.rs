@@ -98,8 +98,9 @@ impl<T: Validate> Validate for Option<T> {
 /// Declares a node's config file: an optional `runtime:` section ([`crate::RuntimeConfig`]:
 /// DDS, clock, heartbeat) beside the node's own sections, unknown keys refused, and its
 /// [`Validate`] checking `runtime` and then each section in order, errors under the section's
-/// key. Attributes and doc comments pass through (the sections' types must be `Deserialize`
-/// and `Validate`; `Option<_>` for optional ones):
+/// key, then `check = path;` if given (a `fn(&Self) -> Result<(), KeyError>` for rules across
+/// sections). Attributes and doc comments pass through (the sections' types must be
+/// `Deserialize` and `Validate`; `Option<_>` for optional ones):
 ///
 /// ```
 /// # use rpl_runtime::config::{KeyError, Validate};
@@ -128,6 +129,7 @@ macro_rules! node_file {
         $vis:vis struct $name:ident {
             $( $(#[$fmeta:meta])* $fvis:vis $field:ident : $ty:ty ),* $(,)?
         }
+        $( check = $check:path ; )?
     ) => {
         $(#[$meta])*
         #[derive(serde::Deserialize)]
@@ -145,6 +147,7 @@ macro_rules! node_file {
                     .map_err(|e| e.under("runtime"))?;
                 $( $crate::config::Validate::validate(&self.$field)
                     .map_err(|e| e.under(stringify!($field)))?; )*
+                $( $check(self)?; )?
                 Ok(())
             }
         }

@@ -11,7 +11,6 @@ use crate::arms::{Arms, ArmsConfig, ArmsError};
 use crate::avp::{AvpConfig, Headset};
 use crate::gamepad::{Gamepad, GamepadConfig};
 use crate::relay::{Relay, RelayError, Source, check_sources};
-use rpl_runtime::RuntimeConfig;
 use rpl_runtime::config::{KeyError, Validate};
 
 /// The `node:` section: sources, topics, rate.
@@ -62,47 +61,44 @@ fn rate() -> f64 {
     50.0
 }
 
-/// The whole file.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TeleopFile {
-    /// DDS, clock, heartbeat.
-    #[serde(default)]
-    pub runtime: RuntimeConfig,
-    /// The shaping every source goes through.
-    pub teleop: TeleopConfig,
-    /// The Apple Vision Pro source.
-    #[serde(default)]
-    pub avp: Option<AvpConfig>,
-    /// The headset's arm retargeting.
-    #[serde(default)]
-    pub arms: Option<ArmsConfig>,
-    /// The gamepad source.
-    #[serde(default)]
-    pub gamepad: Option<GamepadConfig>,
-    /// Sources, topics, rate.
-    pub node: NodeSection,
+impl Validate for NodeSection {
+    fn validate(&self) -> Result<(), KeyError> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(KeyError::new("rate_hz", "must be > 0"));
+        }
+        check_sources(&self.sources).map_err(|m| KeyError::new("sources", m))
+    }
 }
 
-impl Validate for TeleopFile {
-    fn validate(&self) -> Result<(), KeyError> {
-        self.runtime.validate().map_err(|e| e.under("runtime"))?;
-        self.teleop.validate().map_err(|e| e.under("teleop"))?;
-        if let Some(a) = &self.avp {
-            a.validate().map_err(|e| e.under("avp"))?;
-        }
-        if let Some(a) = &self.arms {
-            a.validate().map_err(|e| e.under("arms"))?;
-        }
+rpl_runtime::node_file! {
+    /// The whole file.
+    #[derive(Debug, Clone)]
+    pub struct TeleopFile {
+        /// The shaping every source goes through.
+        pub teleop: TeleopConfig,
+        /// The Apple Vision Pro source.
+        #[serde(default)]
+        pub avp: Option<AvpConfig>,
+        /// The headset's arm retargeting.
+        #[serde(default)]
+        pub arms: Option<ArmsConfig>,
+        /// The gamepad source.
+        #[serde(default)]
+        pub gamepad: Option<GamepadConfig>,
+        /// Sources, topics, rate.
+        pub node: NodeSection,
+    }
+    check = TeleopFile::check_sections;
+}
+
+impl TeleopFile {
+    /// Rules across sections: the pad's buttons exist in `teleop.buttons`, every source in
+    /// `node.sources` has its section, the arms need the headset.
+    fn check_sections(&self) -> Result<(), KeyError> {
         if let Some(g) = &self.gamepad {
-            g.validate().map_err(|e| e.under("gamepad"))?;
             g.check_buttons(&self.teleop.buttons)?;
         }
         let n = &self.node;
-        if !(n.rate_hz.is_finite() && n.rate_hz > 0.0) {
-            return Err(KeyError::new("node.rate_hz", "must be > 0"));
-        }
-        check_sources(&n.sources).map_err(|m| KeyError::new("node.sources", m))?;
         let avp = n.sources.contains(&Source::Avp);
         if avp && self.avp.is_none() {
             return Err(KeyError::new("avp", "the avp source needs an avp: section"));

@@ -200,3 +200,20 @@ fn the_keyboard_presses_buttons_once_and_moves_sticks_in_quarters() {
     }
     assert_eq!(k.remote().lx, 1.0, "clamped at full deflection");
 }
+
+#[test]
+fn a_file_names_the_key_of_a_missing_section_or_a_bad_node_setting() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/teleop");
+    let err = |file: &str, set: &str| {
+        config::load::<rpl_teleop::file::TeleopFile>(&dir.join(file), &[set.into()])
+            .err()
+            .unwrap_or_else(|| panic!("{set}: accepted"))
+            .to_string()
+    };
+    assert!(err("g1_remote.yaml", "node.rate_hz=0").contains("`node.rate_hz`"));
+    assert!(err("g1_remote.yaml", "node.sources=[remote, remote]").contains("`node.sources`"));
+    assert!(err("g1_remote.yaml", "node.sources=[avp]").contains("`avp`"));
+    assert!(err("g1_remote.yaml", "node.sources=[gamepad]").contains("`gamepad`"));
+    // The headset's file without the headset among the sources: its arms follow nothing.
+    assert!(err("avp.yaml", "node.sources=[keyboard]").contains("add avp to node.sources"));
+}
