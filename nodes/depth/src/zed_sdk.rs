@@ -12,8 +12,6 @@
 
 use std::{
     ffi::c_int,
-    io::Write,
-    os::unix::net::UnixStream,
     sync::{
         Arc, Mutex,
         atomic::{AtomicBool, AtomicU64, Ordering},
@@ -22,6 +20,7 @@ use std::{
 };
 
 use rpl_msgs::sensor_msgs::Image;
+use rpl_runtime::doorbell::{Bell, Door, doorbell};
 
 use crate::zed::{Intrinsics, ZedSdkCamera, depth_image, scale_intrinsics};
 
@@ -138,7 +137,7 @@ pub struct ZedStats {
 /// camera, and waits for it).
 pub struct ZedSource {
     slot: Arc<Mutex<Option<Image>>>,
-    wake: mio::net::UnixStream,
+    wake: Door,
     /// Counters of the thread.
     pub stats: Arc<ZedStats>,
     alive: Arc<AtomicBool>,
@@ -148,9 +147,7 @@ pub struct ZedSource {
 impl ZedSource {
     /// Starts the thread of camera `name`.
     pub fn spawn(name: &str, cfg: ZedSdkCamera) -> std::io::Result<ZedSource> {
-        let (tx, rx) = UnixStream::pair()?;
-        tx.set_nonblocking(true)?;
-        rx.set_nonblocking(true)?;
+        let (bell, door) = doorbell()?;
         let slot = Arc::new(Mutex::new(None));
         let stats = Arc::new(ZedStats::default());
         let alive = Arc::new(AtomicBool::new(true));
@@ -159,25 +156,18 @@ impl ZedSource {
         let (s, st, a, name) = (slot.clone(), stats.clone(), alive.clone(), name.to_string());
         let thread = std::thread::Builder::new()
             .name(format!("zed-{name}"))
-            .spawn(move || run(&name, &cfg, &frame_id, &s, &st, &a, tx))?;
-        Ok(ZedSource {
-            slot,
-            wake: mio::net::UnixStream::from_std(rx),
-            stats,
-            alive,
-            thread: Some(thread),
-        })
+            .spawn(move || run(&name, &cfg, &frame_id, &s, &st, &a, &bell))?;
+        Ok(ZedSource { slot, wake: door, stats, alive, thread: Some(thread) })
     }
 
     /// The socket to register with the node's waiter.
     pub fn wake_source(&mut self) -> &mut mio::net::UnixStream {
-        &mut self.wake
+        self.wake.source()
     }
 
     /// The newest frame, if one came since the last call (drains the wake socket).
     pub fn take(&mut self) -> Option<Image> {
-        let mut buf = [0u8; 64];
-        while matches!(std::io::Read::read(&mut self.wake, &mut buf), Ok(n) if n > 0) {}
+        self.wake.drain();
         self.slot.lock().unwrap_or_else(|e| e.into_inner()).take()
     }
 }
@@ -199,7 +189,7 @@ fn run(
     slot: &Mutex<Option<Image>>,
     stats: &ZedStats,
     alive: &AtomicBool,
-    mut wake: UnixStream,
+    wake: &Bell,
 ) {
     let [w, h] = cfg.size;
     let mut buf = vec![0.0f32; (w * h) as usize];
@@ -237,8 +227,7 @@ fn run(
                     if slot.lock().unwrap_or_else(|e| e.into_inner()).replace(img).is_some() {
                         stats.dropped.fetch_add(1, Ordering::Relaxed);
                     }
-                    // A full socket means the loop has wake-ups pending already.
-                    let _ = wake.write(&[1]);
+                    wake.ring();
                 }
                 Err(e) => {
                     failures += 1;

@@ -7,7 +7,7 @@
 //!   presets, typed [`Publisher`] / [`Subscription`] that count failures.
 //! - [`cdr`]: the CDR bytes those publishers put on the wire, for tools and tests.
 //! - [`Clock`]: wall clock or `/clock` sim time. [`Shutdown`] + [`Waiter`]: SIGINT/SIGTERM and
-//!   waiting for input without spinning. [`logging`]: `tracing` as text or JSON.
+//!   waiting for input without spinning; [`doorbell`]: a node's own threads waking its loop. [`logging`]: `tracing` as text or JSON.
 //!   [`health`]: the `/rpl/health` heartbeat.
 //! - [`RplNode`]: all of the above assembled for a node's `main`.
 //!
@@ -35,6 +35,7 @@ pub mod cdr;
 mod clock;
 pub mod config;
 pub mod dds;
+pub mod doorbell;
 pub mod health;
 pub mod logging;
 mod node;

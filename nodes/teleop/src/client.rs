@@ -7,11 +7,11 @@
 //! It does not decode or judge the updates: that is [`crate::avp::Headset`], in the node's loop.
 
 use std::collections::VecDeque;
-use std::io::{Read, Write};
-use std::os::unix::net::UnixStream;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+use rpl_runtime::doorbell::{Bell, Door, doorbell};
 
 use crate::avp::pb::{HandUpdate, hand_tracking_service_client::HandTrackingServiceClient};
 
@@ -40,7 +40,7 @@ pub struct ClientStats {
 /// The node's end of the client.
 pub struct AvpClient {
     queue: Queue,
-    wake: mio::net::UnixStream,
+    wake: Door,
     stats: Arc<ClientStats>,
     /// Dropping the client ends the thread at its next update.
     _alive: Arc<()>,
@@ -54,22 +54,20 @@ impl AvpClient {
         let queue: Queue = Arc::new(Mutex::new(VecDeque::with_capacity(QUEUE + 1)));
         let alive = Arc::new(());
         let (thread_queue, thread_alive) = (queue.clone(), Arc::downgrade(&alive));
-        let (wake_tx, wake_rx) = UnixStream::pair()?;
-        wake_tx.set_nonblocking(true)?;
-        wake_rx.set_nonblocking(true)?;
+        let (bell, door) = doorbell()?;
         let stats = Arc::new(ClientStats::default());
         let thread_stats = stats.clone();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         std::thread::Builder::new().name("avp-client".into()).spawn(move || {
-            let link = Link { queue: thread_queue, alive: thread_alive, wake: wake_tx };
+            let link = Link { queue: thread_queue, alive: thread_alive, wake: bell };
             rt.block_on(run(address, backoff, stall, link, thread_stats));
         })?;
-        Ok(AvpClient { queue, wake: mio::net::UnixStream::from_std(wake_rx), stats, _alive: alive })
+        Ok(AvpClient { queue, wake: door, stats, _alive: alive })
     }
 
     /// The socket that becomes readable when updates arrive: register it with the node's waiter.
     pub fn wake_source(&mut self) -> &mut mio::net::UnixStream {
-        &mut self.wake
+        self.wake.source()
     }
 
     /// The next update, if any (drains the wake socket when empty).
@@ -78,8 +76,7 @@ impl AvpClient {
         if let Some(u) = pop(&self.queue) {
             return Some(u);
         }
-        let mut buf = [0u8; 256];
-        while matches!(self.wake.read(&mut buf), Ok(n) if n > 0) {}
+        self.wake.drain();
         // An update may have come between the empty queue and the drained socket.
         pop(&self.queue)
     }
@@ -94,7 +91,7 @@ impl AvpClient {
 struct Link {
     queue: Queue,
     alive: std::sync::Weak<()>,
-    wake: UnixStream,
+    wake: Bell,
 }
 
 async fn run(
@@ -163,7 +160,6 @@ async fn stream(
             stats.dropped.fetch_add(1, Ordering::Relaxed);
         }
         drop(q);
-        // A full socket means the node has wake-ups pending already.
-        let _ = link.wake.write(&[1]);
+        link.wake.ring();
     }
 }
