@@ -2,6 +2,7 @@
 and helpers to run them."""
 
 import contextlib
+import itertools
 import json
 import os
 import signal
@@ -13,6 +14,16 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 MSGS = REPO / "msgs"
+
+# The RTPS port mapping (7400 + 250 * domain + ...) stops at domain 232, and the nodes refuse a
+# higher one. Every test takes its domain here, so a long run wraps around instead of running off
+# the end; the start depends on the pid so two runs side by side rarely share a domain.
+_domain_counter = itertools.count(os.getpid() % 200)
+
+
+def next_domain() -> int:
+    """A DDS domain (1..=232) of its own for one test's nodes and peers."""
+    return 1 + next(_domain_counter) % 232
 
 
 def bin_dir() -> Path:

@@ -16,8 +16,8 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
-from conftest import REPO, bin_dir, echo_to_file, release_bin_dir, stop_echo
-from test_launch import _domains, launch_cmd
+from conftest import REPO, bin_dir, echo_to_file, next_domain, release_bin_dir, stop_echo
+from test_launch import launch_cmd
 from test_teleop import start_states
 
 PEER = Path(__file__).with_name("avp_peer.py")
@@ -54,7 +54,7 @@ def stamp(c):
 
 def test_the_relay_follows_a_scripted_headset(tmp_path):
     port = free_port()
-    net = ["--network", "loopback", "--domain-id", str(next(_domains))]
+    net = ["--network", "loopback", "--domain-id", str(next_domain())]
     head = peer(port, "interop", open(tmp_path / "peer.log", "w+"))
     relay = teleop(tmp_path, port, net)
     loco = echo_to_file("/rpl/cmd/locomotion", "rpl_msgs/msg/LocomotionCommand", net, tmp_path / "loco.jsonl")
@@ -106,7 +106,7 @@ def test_the_relay_follows_a_scripted_headset(tmp_path):
 def test_the_relay_connects_late_and_reconnects(tmp_path):
     """The headset comes up after the relay, then restarts: the relay connects and reconnects."""
     port = free_port()
-    net = ["--network", "loopback", "--domain-id", str(next(_domains))]
+    net = ["--network", "loopback", "--domain-id", str(next_domain())]
     relay = teleop(tmp_path, port, net)
     try:
         time.sleep(1.5)  # the relay is retrying with backoff

@@ -10,11 +10,9 @@
   restarted bridge re-acquires the robot state and starts again from zero torque.
 """
 
-import itertools
 import json
 import tempfile
 import math
-import os
 import signal
 import struct
 import subprocess
@@ -24,7 +22,7 @@ import time
 import pytest
 
 
-from conftest import REPO, bin_dir
+from conftest import REPO, bin_dir, next_domain
 from cyclone_peer import (
     CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, STATE_RAMP, STATE_ZERO_TORQUE, BridgeStatus_,
     DataReader, DataWriter, DomainParticipant, Header_, IMUState_, JointTargets_, LocomotionCommand_, LowCmd_,
@@ -36,8 +34,6 @@ BRIDGE_CFG = REPO / "config" / "bridge" / "g1_29dof.yaml"
 SIM_CFG = REPO / "config" / "sim" / "falcon_g1_29dof.yaml"
 POLICY_CFG = REPO / "config" / "policies" / "falcon_g1_29dof.yaml"
 HOLD_KP = [100, 100, 100, 200, 20, 20] * 2 + [300] * 3 + [90, 60, 20, 60, 4, 4, 4] * 2
-_domains = itertools.count(60 + os.getpid() % 30)
-
 
 
 def matched(writer, timeout=15):
@@ -90,7 +86,7 @@ def check_lowcmd(c, mode_machine):
 
 
 def test_bridge_against_a_unitree_sdk_robot_peer():
-    domain = next(_domains)
+    domain = next_domain()
     bridge = start("rpl-bridge", "--config", str(BRIDGE_CFG), "--network", "loopback", "--domain-id", str(domain),
                    "--set", "bridge.ramp_time=0.5")
     try:
@@ -172,7 +168,7 @@ class Recorder(threading.Thread):
 
 
 def test_fault_injection_against_the_sim():
-    domain = next(_domains)
+    domain = next_domain()
     net = ["--network", "loopback", "--domain-id", str(domain)]
     sim = start("rpl-sim", "--config", str(SIM_CFG), *net, "--set", "sim.mode=realtime")
     bridge_args = ["--config", str(BRIDGE_CFG), *net, "--set", "bridge.ramp_time=0.3", "--set", "bridge.auto_start=true",

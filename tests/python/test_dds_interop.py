@@ -3,9 +3,7 @@ CycloneDDS participant exchange `rt/lowcmd` (Unitree's own IDL type and CRC) and
 in both directions, discovering each other by unicast on 127.0.0.1. A Rust node that is stopped by
 SIGTERM leaves cleanly and its peers are told at once, not after a lease expires."""
 
-import itertools
 import json
-import os
 import signal
 import subprocess
 import tempfile
@@ -13,18 +11,16 @@ import time
 
 import pytest
 
-from conftest import rpl_bin
+from conftest import next_domain, rpl_bin
 from cyclone_peer import (
     CRC, DataReader, DataWriter, DomainParticipant, Header_, JointTargets_, LocomotionCommand_, LowCmd_,
     MotorCmd_, Time_, Topic, to_plain,
 )
 
-_domains = itertools.count(100 + os.getpid() % 50)
-
 
 @pytest.fixture
 def domain():
-    return next(_domains)
+    return next_domain()
 
 
 class RustNode:

@@ -13,8 +13,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from conftest import REPO, bin_dir, recorder, running
-from test_launch import _domains, launch
+from conftest import REPO, bin_dir, next_domain, recorder, running
+from test_launch import launch
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
     """`rpl-mcap play` of the run's camera topics (what a ZED with the ROS 2 wrapper publishes)
     into rpl-depth-driver: every frame comes out on /rpl/depth/<camera> with its capture stamp."""
     run_dir, _, msgs = depth_run
-    net = ["--domain-id", str(next(_domains)), "--network", "loopback"]
+    net = ["--domain-id", str(next_domain()), "--network", "loopback"]
     with running(tmp_path, {
         "recorder": recorder(tmp_path, "relayed", [("/rpl/depth/front", "sensor_msgs/msg/Image", "sensor"),
                                                    ("/rpl/depth/rear", "sensor_msgs/msg/Image", "sensor")], net),
@@ -107,7 +107,7 @@ def test_zed_sdk_cameras_need_the_sdk_build_and_well_formed_sources(tmp_path):
     """A `zed:` camera in a build without the SDK backend stops the driver with an error naming
     the camera and the feature to build; a camera with both or neither of `input` and `zed` is a
     config error naming it."""
-    net = ["--domain-id", str(next(_domains)), "--network", "loopback"]
+    net = ["--domain-id", str(next_domain()), "--network", "loopback"]
     driver = str(bin_dir() / "rpl-depth-driver")
     r = subprocess.run([driver, "--config", str(REPO / "config/depth/driver_zed_sdk.yaml"), *net],
                        capture_output=True, text=True, timeout=60)

@@ -15,7 +15,6 @@ reference rollouts of the original Python deploy logic.
 """
 
 import csv
-import itertools
 import json
 import os
 import re
@@ -27,12 +26,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, bin_dir, release_bin_dir
+from conftest import REPO, bin_dir, next_domain, release_bin_dir
 
 ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
 FALCON_REF = ASSETS / "reference" / "falcon"
 UNITREE_REF = ASSETS / "reference" / "unitree_g1_12dof"
-_domains = itertools.count(180 + os.getpid() % 20)
 
 # (profile, scenario, reference CSV)
 CASES = {
@@ -48,7 +46,7 @@ BASE = {"t", "step", "base_x", "base_y", "base_z", "base_qw", "base_qx", "base_q
 
 def launch_cmd(run_dir, *args, bins=None):
     bins = bins or bin_dir()
-    return [str(bins / "rpl-launch"), "--run-dir", str(run_dir), "--domain-id", str(next(_domains)),
+    return [str(bins / "rpl-launch"), "--run-dir", str(run_dir), "--domain-id", str(next_domain()),
             "--bin-dir", str(bins), *args]
 
 
@@ -288,7 +286,7 @@ def test_robot_profile_ends_through_damping(tmp_root, profile, nodes):
     """The robot graphs (policy + bridge, wall clock, no sim node of its own; with the remote's
     teleop or without a command source) against the sim standing in for the G1: a user's Ctrl-C
     ends the run through bridge damping, not by cutting the LowCmd stream."""
-    domain = next(_domains)
+    domain = next_domain()
     net = ["--network", "loopback", "--domain-id", str(domain)]
     robot = subprocess.Popen([str(bin_dir() / "rpl-sim"), "--config", str(REPO / "config/sim/falcon_g1_29dof.yaml"),
                               *net, "--set", "sim.mode=realtime"], stdout=subprocess.DEVNULL,

@@ -18,8 +18,8 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import REPO, bin_dir, recorder, running
-from test_launch import _domains, kill_mid_run, launch, read_csv
+from conftest import REPO, bin_dir, next_domain, recorder, running
+from test_launch import kill_mid_run, launch, read_csv
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +146,7 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
     assert code == 0, out[-4000:]
     recorded = _actions(run_dir / "recording.mcap")
     assert len(recorded) == 2 * summary["control_steps"] > 300
-    domain = str(next(_domains))
+    domain = str(next_domain())
     net = ["--domain-id", domain, "--network", "loopback"]
     with running(tmp_path, {
         "recorder": recorder(tmp_path, "replayed", [("/rpl/action/lower", "rpl_msgs/msg/JointTargets", None),

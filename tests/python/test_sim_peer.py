@@ -4,7 +4,6 @@ FALCON stance reference; it checks Unitree's CRC on every LowState, the referenc
 (joints from LowState, pelvis from the ground-truth topic), that corrupt and non-finite frames are
 rejected and counted without affecting the physics, and that two runs are bit-identical."""
 
-import itertools
 import json
 import math
 import os
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, bin_dir
+from conftest import REPO, bin_dir, next_domain
 from cyclone_peer import (
     CRC, DataReader, DataWriter, DomainParticipant, LowCmd_, LowState_, MotorCmd_, Odometry_, Topic,
 )
@@ -28,7 +27,6 @@ ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
 CONFIG = REPO / "config" / "sim" / "falcon_g1_29dof.yaml"
 KP = [100, 100, 100, 200, 20, 20] * 2 + [300] * 3 + [90, 60, 20, 60, 4, 4, 4] * 2
 KD = [2.5, 2.5, 2.5, 5, 0.2, 0.1] * 2 + [5] * 3 + [2, 1, 0.4, 1, 0.2, 0.2, 0.2] * 2
-_domains = itertools.count(190 + os.getpid() % 30)
 
 
 def lowcmd(q):
@@ -43,7 +41,7 @@ def lowcmd(q):
 def drive(case, attack=False):
     """Runs rpl-sim in lockstep for one reference case; returns per-tick (crc, q) and, per control
     step, joints and pelvis position, and the sim's final counters."""
-    domain = next(_domains)
+    domain = next_domain()
     ref = np.load(ASSETS / "reference" / "falcon" / f"{case}_io.npz")
     q_target = ref["q_target"]
     steps = len(q_target)
@@ -146,7 +144,7 @@ def test_garbage_on_lowcmd_never_crashes_the_sim():
     class Junk(idl.IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):
         data: types.sequence[types.uint8]
 
-    domain = next(_domains)
+    domain = next_domain()
     log = tempfile.TemporaryFile(mode="w+")
     sim = subprocess.Popen(
         [str(bin_dir() / "rpl-sim"), "--config", str(CONFIG), "--domain-id", str(domain), "--network", "loopback",

@@ -11,8 +11,7 @@ import time
 
 import pytest
 
-from conftest import REPO, bin_dir, echo_to_file, rpl_bin, stop_echo
-from test_launch import _domains
+from conftest import REPO, bin_dir, echo_to_file, next_domain, rpl_bin, stop_echo
 
 X, Y = 1 << 10, 1 << 11
 
@@ -55,7 +54,8 @@ def start_states(seconds, net, log):
     pub.stdin.close()
     deadline = time.monotonic() + 30
     while "first robot state" not in log.read_text():
-        assert time.monotonic() < deadline and pub.poll() is None, "no states reached the relay"
+        assert pub.poll() is None, f"the state publisher exited: {pub.stderr.read()}"
+        assert time.monotonic() < deadline, "no states reached the relay"
         time.sleep(0.05)
     return pub
 
@@ -68,7 +68,7 @@ def publish_states(lines, net):
 
 
 def test_the_remote_walks_the_command_and_a_stalled_remote_stops_it(tmp_path):
-    domain = str(next(_domains))
+    domain = str(next_domain())
     net = ["--network", "loopback", "--domain-id", domain]
     teleop, echo = start(tmp_path, net)
     try:
@@ -98,7 +98,7 @@ def test_the_remote_walks_the_command_and_a_stalled_remote_stops_it(tmp_path):
 def test_keys_on_stdin_drive_the_command_and_closing_stdin_stops_it(tmp_path):
     """`rpl-teleop --keyboard` (the sim's terminal source): x, y and four w's walk at full
     forward speed on the robot's state time; closing stdin is a stalled input: stance at rest."""
-    domain = str(next(_domains))
+    domain = str(next_domain())
     net = ["--network", "loopback", "--domain-id", domain]
     teleop, echo = start(tmp_path, net, "--keyboard", stdin=subprocess.PIPE)
     try:
@@ -122,7 +122,7 @@ def test_a_gamepad_walks_the_command_and_its_e_stop_reaches_the_bridge_topic(tmp
     plugged in again, B asks the bridge for an e-stop."""
     import os
     import struct
-    domain = str(next(_domains))
+    domain = str(next_domain())
     net = ["--network", "loopback", "--domain-id", domain]
     fifo = tmp_path / "event-joystick"
     os.mkfifo(fifo)
