@@ -1,6 +1,8 @@
 # rpl-depth-driver for a front and a rear ZED 2i: the ZED ROS 2 wrapper's depth topics (a real
 # ZED, the sim, or `rpl-mcap play` of a recording) relayed with their capture stamps to
-# /rpl/depth/<camera>, with rate and latency in the heartbeat.
+# /rpl/depth/<camera>, with rate and latency in the heartbeat; each camera's camera_info (read
+# beside its depth topic, .../depth/camera_info, unless `info_input` names another) is relayed to
+# /rpl/depth/<camera>/camera_info.
 runtime:
   dds:
     network: loopback

@@ -3,7 +3,8 @@
 #   cargo build --release -p rpl-depth --features zed-sdk
 # on a machine with the ZED SDK and its C API (libsl_zed_c) installed. Frames go out on the same
 # /rpl/depth/<camera> topics, 240 x 135 metres with the ZED's NaN / -inf / +inf conventions,
-# stamped with the SDK's capture time.
+# stamped with the SDK's capture time, each with a camera_info (the SDK's calibration scaled to
+# `size`) on /rpl/depth/<camera>/camera_info.
 runtime:
   dds:
     network: loopback

@@ -74,6 +74,39 @@ pub struct CameraInfo {
 }
 ros_message!(CameraInfo, "defs", "sensor_msgs", "CameraInfo", [Header, RegionOfInterest]);
 
+impl CameraInfo {
+    /// A rectified, distortion-free pinhole camera of `width x height` pixels (focal lengths and
+    /// principal point in pixels), as the ZED ROS 2 wrapper publishes for its depth image.
+    pub fn pinhole(header: Header, width: u32, height: u32, k: [f64; 4]) -> CameraInfo {
+        let [fx, fy, cx, cy] = k;
+        CameraInfo {
+            header,
+            height,
+            width,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            ..CameraInfo::default()
+        }
+    }
+
+    /// Whether it describes a usable camera: a non-empty image, finite calibration, positive
+    /// focal lengths and `k`'s last row `0 0 1`.
+    pub fn is_usable(&self) -> bool {
+        let k = &self.k;
+        self.width > 0
+            && self.height > 0
+            && k.iter().chain(&self.r).chain(&self.p).chain(&self.d).all(|v| v.is_finite())
+            && k[0] > 0.0
+            && k[4] > 0.0
+            && k[6] == 0.0
+            && k[7] == 0.0
+            && k[8] == 1.0
+    }
+}
+
 /// An IMU reading. A covariance whose first element is -1 means "not provided".
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Imu {
@@ -109,3 +142,32 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 ros_message!(JointState, "defs", "sensor_msgs", "JointState", [Header]);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pinhole_camera_is_usable_and_a_broken_one_is_not() {
+        let info = CameraInfo::pinhole(Header::default(), 240, 135, [96.0, 97.0, 119.5, 67.0]);
+        assert!(info.is_usable());
+        assert_eq!((info.k[0], info.k[2], info.k[4], info.k[5]), (96.0, 119.5, 97.0, 67.0));
+        assert_eq!(
+            (info.p[0], info.p[2], info.p[5], info.p[6], info.p[10]),
+            (96.0, 119.5, 97.0, 67.0, 1.0)
+        );
+        let broken: [fn(&mut CameraInfo); 5] = [
+            |i| i.width = 0,
+            |i| i.k[0] = 0.0,
+            |i| i.k[5] = f64::NAN,
+            |i| i.k[8] = 0.0,
+            |i| i.d[1] = f64::INFINITY,
+        ];
+        for (n, spoil) in broken.iter().enumerate() {
+            let mut bad = info.clone();
+            spoil(&mut bad);
+            assert!(!bad.is_usable(), "case {n}");
+        }
+        assert!(!CameraInfo::default().is_usable());
+    }
+}

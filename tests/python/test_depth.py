@@ -56,7 +56,10 @@ def test_the_sim_publishes_zed_like_depth_at_10_hz_of_sim_time(depth_run):
         info = infos[-1]
         k = np.array(info.k).reshape(3, 3)
         assert (info.width, info.height) == (240, 135)
-        assert k[0, 0] == pytest.approx(120 / np.tan(np.radians(50.5))) and k[0, 2] == 120.0
+        assert k[0, 0] == pytest.approx(120 / np.tan(np.radians(50.5)))
+        # A centred camera: camera_info counts pixel centres from 0 (ROS, OpenCV), so the middle
+        # of 240 x 135 pixels is (119.5, 67).
+        assert (k[0, 2], k[1, 2]) == (119.5, 67.0)
         assert img.header.frame_id == info.header.frame_id == f"{cam}_left_camera_optical_frame"
 
 
@@ -78,19 +81,22 @@ def test_preprocessing_stacks_front_and_rear_for_the_policy(depth_run):
 
 def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(depth_run, tmp_path):
     """`rpl-mcap play` of the run's camera topics (what a ZED with the ROS 2 wrapper publishes)
-    into rpl-depth-driver: every frame comes out on /rpl/depth/<camera> with its capture stamp."""
+    into rpl-depth-driver: every frame comes out on /rpl/depth/<camera> with its capture stamp,
+    and every camera_info on /rpl/depth/<camera>/camera_info."""
     run_dir, _, msgs = depth_run
     net = ["--domain-id", str(next_domain()), "--network", "loopback"]
     with running(tmp_path, {
-        "recorder": recorder(tmp_path, "relayed", [("/rpl/depth/front", "sensor_msgs/msg/Image", "sensor"),
-                                                   ("/rpl/depth/rear", "sensor_msgs/msg/Image", "sensor")], net),
+        "recorder": recorder(tmp_path, "relayed", [
+            *[(f"/rpl/depth/{cam}", "sensor_msgs/msg/Image", "sensor") for cam in ("front", "rear")],
+            *[(f"/rpl/depth/{cam}/camera_info", "sensor_msgs/msg/CameraInfo", "sensor") for cam in ("front", "rear")],
+        ], net),
         "driver": ([bin_dir() / "rpl-depth-driver", "--config", REPO / "config/depth/driver_front_rear.yaml", *net],
                    "depth driver running"),
     }):
         time.sleep(1.0)  # the recorder's readers match the driver's writers
         play = subprocess.run([str(bin_dir() / "rpl-mcap"), "play", str(run_dir / "recording.mcap"),
-                               "--topic", "/front/zed_node/depth/depth_registered",
-                               "--topic", "/rear/zed_node/depth/depth_registered", "--rate", "1",
+                               *[a for cam in ("front", "rear") for kind in ("depth_registered", "camera_info")
+                                 for a in ("--topic", f"/{cam}/zed_node/depth/{kind}")], "--rate", "1",
                                "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=120)
         assert play.returncode == 0, play.stdout + play.stderr
         time.sleep(1.0)  # the last frames reach the recorder
@@ -101,6 +107,10 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
         assert got == sent, (cam, len(got), len(sent))
         last = relayed[f"/rpl/depth/{cam}"][-1]
         assert bytes(last.data) == bytes(msgs[f"/{cam}/zed_node/depth/depth_registered"][-1].data)
+        infos = msgs[f"/{cam}/zed_node/depth/camera_info"]
+        got = relayed.get(f"/rpl/depth/{cam}/camera_info", [])
+        assert [stamp(i.header) for i in got] == [stamp(i.header) for i in infos], (cam, len(got), len(infos))
+        assert list(got[-1].k) == list(infos[-1].k) and got[-1].header.frame_id == infos[-1].header.frame_id
 
 
 def test_zed_sdk_cameras_need_the_sdk_build_and_well_formed_sources(tmp_path):

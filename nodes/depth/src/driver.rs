@@ -1,13 +1,15 @@
 //! The depth driver's pure core: frames from a depth source (the ZED ROS 2 wrapper's topics, the
 //! sim, or `rpl-mcap play` of a recording, which all publish the same topics; or the ZED SDK,
 //! [`crate::zed`]) checked and relayed per camera with capture stamps, with rate and latency
-//! statistics.
+//! statistics; and each camera's calibration (`sensor_msgs/CameraInfo`) beside its frames.
 //!
 //! A frame is forwarded when it is a well-formed 32FC1 image whose capture stamp is newer than
 //! the camera's last one; otherwise it is refused and counted (a stamp going backwards is a
-//! replayed or reordered frame, never forwarded twice).
+//! replayed or reordered frame, never forwarded twice). A camera_info is forwarded when it
+//! describes a usable pinhole camera ([`CameraInfo::is_usable`]) of the size of the camera's
+//! frames (once one has come) and is not older than the last one forwarded.
 
-use rpl_msgs::sensor_msgs::Image;
+use rpl_msgs::sensor_msgs::{CameraInfo, Image};
 use rpl_runtime::config::{KeyError, Validate};
 use serde::Deserialize;
 
@@ -23,11 +25,32 @@ pub struct DriverCamera {
     /// none, with `zed`.
     #[serde(default)]
     pub input: Option<String>,
+    /// The topic its camera_info comes from, with `input` (default: `camera_info` beside
+    /// `input`, e.g. `/front/zed_node/depth/camera_info`, as the ZED ROS 2 wrapper names it).
+    #[serde(default)]
+    pub info_input: Option<String>,
     /// Read the camera through the ZED SDK instead of a topic (builds with `zed-sdk` only).
     #[serde(default)]
     pub zed: Option<ZedSdkCamera>,
-    /// Where they go (e.g. `/rpl/depth/front`).
+    /// Where they go (e.g. `/rpl/depth/front`); the camera_info goes to
+    /// `<output>/camera_info`.
     pub output: String,
+}
+
+impl DriverCamera {
+    /// The topic camera_info is read from (none when the SDK gives it).
+    pub fn info_topic(&self) -> Option<String> {
+        let input = self.input.as_ref()?;
+        Some(self.info_input.clone().unwrap_or_else(|| match input.rsplit_once('/') {
+            Some((dir, _)) => format!("{dir}/camera_info"),
+            None => "camera_info".into(),
+        }))
+    }
+
+    /// The topic camera_info is relayed to.
+    pub fn info_output(&self) -> String {
+        format!("{}/camera_info", self.output)
+    }
 }
 
 /// The `driver:` config.
@@ -67,6 +90,12 @@ impl Validate for DriverConfig {
                 }
                 _ => return Err(KeyError::new(key, "needs exactly one of `input` and `zed`")),
             }
+            if c.zed.is_some() && c.info_input.is_some() {
+                return Err(KeyError::new(
+                    format!("{key}.info_input"),
+                    "only with `input` (the SDK gives the calibration)",
+                ));
+            }
         }
         if self.window < 2 {
             return Err(KeyError::new("window", "must be >= 2"));
@@ -88,10 +117,17 @@ pub struct CameraStats {
     pub latency_p50: f64,
     /// Largest latency over the window (s).
     pub latency_max: f64,
+    /// camera_info messages forwarded.
+    pub infos: u64,
+    /// camera_info messages refused (unusable, another size than the frames, or older).
+    pub infos_rejected: u64,
 }
 
 struct Camera {
     last_stamp: Option<f64>,
+    /// Width and height of the last forwarded frame.
+    size: Option<(u32, u32)>,
+    last_info_stamp: Option<f64>,
     stamps: Vec<f64>,
     latencies: Vec<f64>,
     next: usize,
@@ -105,8 +141,8 @@ pub struct DriverCore {
     cams: Vec<Camera>,
 }
 
-fn secs(img: &Image) -> f64 {
-    f64::from(img.header.stamp.sec) + f64::from(img.header.stamp.nanosec) * 1e-9
+fn secs(h: &rpl_msgs::std_msgs::Header) -> f64 {
+    f64::from(h.stamp.sec) + f64::from(h.stamp.nanosec) * 1e-9
 }
 
 impl DriverCore {
@@ -118,6 +154,8 @@ impl DriverCore {
             .iter()
             .map(|_| Camera {
                 last_stamp: None,
+                size: None,
+                last_info_stamp: None,
                 stamps: Vec::with_capacity(w),
                 latencies: Vec::with_capacity(w),
                 next: 0,
@@ -143,7 +181,7 @@ impl DriverCore {
     pub fn on_frame(&mut self, i: usize, img: &Image, now: f64) -> bool {
         let Some(c) = self.cams.get_mut(i) else { return false };
         let (w, h) = (img.width as usize, img.height as usize);
-        let stamp = secs(img);
+        let stamp = secs(&img.header);
         let ok = img.encoding == "32FC1"
             && img.is_bigendian == 0
             && w > 0
@@ -157,6 +195,7 @@ impl DriverCore {
             return false;
         }
         c.last_stamp = Some(stamp);
+        c.size = Some((img.width, img.height));
         let window = self.cfg.window;
         if c.stamps.len() < window {
             c.stamps.push(stamp);
@@ -180,6 +219,23 @@ impl DriverCore {
         c.scratch.sort_by(f64::total_cmp);
         c.stats.latency_p50 = c.scratch[c.scratch.len() / 2];
         c.stats.latency_max = c.scratch[c.scratch.len() - 1];
+        true
+    }
+
+    /// A camera_info of camera `i`: true when it is to be forwarded.
+    pub fn on_info(&mut self, i: usize, info: &CameraInfo) -> bool {
+        let Some(c) = self.cams.get_mut(i) else { return false };
+        let stamp = secs(&info.header);
+        let ok = info.is_usable()
+            && c.size.is_none_or(|s| s == (info.width, info.height))
+            && stamp.is_finite()
+            && c.last_info_stamp.is_none_or(|l| stamp >= l);
+        if !ok {
+            c.stats.infos_rejected += 1;
+            return false;
+        }
+        c.last_info_stamp = Some(stamp);
+        c.stats.infos += 1;
         true
     }
 }

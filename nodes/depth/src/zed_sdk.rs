@@ -1,7 +1,8 @@
 //! The ZED SDK backend (feature `zed-sdk`): one thread per camera opens it through the SDK's C
 //! API (via the shim `nodes/depth/zed/rpl_zed.c`, compiled against the installed headers),
-//! grabs, retrieves depth at the configured size and hands the newest frame to the driver's
-//! loop, waking it through a socket pair. A camera that keeps failing is closed and reopened
+//! grabs, retrieves depth at the configured size and hands the newest frame, with a camera_info
+//! of the left camera's calibration scaled to that size and stamped like the frame, to the
+//! driver's loop, waking it through a socket pair. A camera that keeps failing is closed and reopened
 //! with a growing pause.
 //!
 //! What it does not do: build without the SDK (`/usr/local/zed`, or `ZED_SDK_ROOT`), or
@@ -19,7 +20,7 @@ use std::{
     time::Duration,
 };
 
-use rpl_msgs::sensor_msgs::Image;
+use rpl_msgs::sensor_msgs::{CameraInfo, Image};
 use rpl_runtime::doorbell::{Bell, Door, doorbell};
 
 use crate::zed::{Intrinsics, ZedSdkCamera, depth_image, scale_intrinsics};
@@ -133,10 +134,17 @@ pub struct ZedStats {
     pub errors: AtomicU64,
 }
 
+/// The newest frame and calibration the loop has not taken yet.
+#[derive(Default)]
+struct Slot {
+    image: Option<Image>,
+    info: Option<CameraInfo>,
+}
+
 /// The driver loop's end of a camera thread (dropping it stops the thread, which closes the
 /// camera, and waits for it).
 pub struct ZedSource {
-    slot: Arc<Mutex<Option<Image>>>,
+    slot: Arc<Mutex<Slot>>,
     wake: Door,
     /// Counters of the thread.
     pub stats: Arc<ZedStats>,
@@ -148,7 +156,7 @@ impl ZedSource {
     /// Starts the thread of camera `name`.
     pub fn spawn(name: &str, cfg: ZedSdkCamera) -> std::io::Result<ZedSource> {
         let (bell, door) = doorbell()?;
-        let slot = Arc::new(Mutex::new(None));
+        let slot = Arc::new(Mutex::new(Slot::default()));
         let stats = Arc::new(ZedStats::default());
         let alive = Arc::new(AtomicBool::new(true));
         let frame_id =
@@ -168,7 +176,12 @@ impl ZedSource {
     /// The newest frame, if one came since the last call (drains the wake socket).
     pub fn take(&mut self) -> Option<Image> {
         self.wake.drain();
-        self.slot.lock().unwrap_or_else(|e| e.into_inner()).take()
+        self.slot.lock().unwrap_or_else(|e| e.into_inner()).image.take()
+    }
+
+    /// The calibration of the newest frame, if one came since the last call.
+    pub fn take_info(&mut self) -> Option<CameraInfo> {
+        self.slot.lock().unwrap_or_else(|e| e.into_inner()).info.take()
     }
 }
 
@@ -186,7 +199,7 @@ fn run(
     name: &str,
     cfg: &ZedSdkCamera,
     frame_id: &str,
-    slot: &Mutex<Option<Image>>,
+    slot: &Mutex<Slot>,
     stats: &ZedStats,
     alive: &AtomicBool,
     wake: &Bell,
@@ -205,17 +218,23 @@ fn run(
                 continue;
             }
         };
-        match cam.intrinsics() {
-            Ok(k) => tracing::info!(
-                camera = name,
-                fx = k.fx,
-                fy = k.fy,
-                cx = k.cx,
-                cy = k.cy,
-                "ZED open"
-            ),
-            Err(e) => tracing::warn!(camera = name, error = %e, "ZED intrinsics unavailable"),
-        }
+        let k = match cam.intrinsics() {
+            Ok(k) => {
+                tracing::info!(
+                    camera = name,
+                    fx = k.fx,
+                    fy = k.fy,
+                    cx = k.cx,
+                    cy = k.cy,
+                    "ZED open"
+                );
+                Some([k.fx, k.fy, k.cx, k.cy])
+            }
+            Err(e) => {
+                tracing::warn!(camera = name, error = %e, "ZED intrinsics unavailable");
+                None
+            }
+        };
         let mut failures = 0;
         while alive.load(Ordering::Relaxed) && failures < 10 {
             match cam.grab(&mut buf) {
@@ -224,9 +243,13 @@ fn run(
                     pause = Duration::from_millis(200);
                     stats.frames.fetch_add(1, Ordering::Relaxed);
                     let img = depth_image(&buf, w, h, stamp, frame_id);
-                    if slot.lock().unwrap_or_else(|e| e.into_inner()).replace(img).is_some() {
+                    let info = k.map(|k| CameraInfo::pinhole(img.header.clone(), w, h, k));
+                    let mut slot = slot.lock().unwrap_or_else(|e| e.into_inner());
+                    if slot.image.replace(img).is_some() {
                         stats.dropped.fetch_add(1, Ordering::Relaxed);
                     }
+                    slot.info = info;
+                    drop(slot);
                     wake.ring();
                 }
                 Err(e) => {

@@ -1,8 +1,13 @@
 //! The depth driver's core: well-formed newer frames relayed, everything else refused and
-//! counted; rate and latency from capture stamps and arrival times.
+//! counted; rate and latency from capture stamps and arrival times; camera_info relayed when it
+//! fits the frames.
 
 use rpl_depth::driver::{DriverCamera, DriverConfig, DriverCore};
-use rpl_msgs::{builtin_interfaces::Time, sensor_msgs::Image, std_msgs::Header};
+use rpl_msgs::{
+    builtin_interfaces::Time,
+    sensor_msgs::{CameraInfo, Image},
+    std_msgs::Header,
+};
 use rpl_runtime::config::Validate;
 
 fn frame(t: f64) -> Image {
@@ -22,6 +27,7 @@ fn core(window: usize) -> DriverCore {
     let cam = |n: &str| DriverCamera {
         name: n.into(),
         input: Some(format!("/{n}/zed_node/depth/depth_registered")),
+        info_input: None,
         zed: None,
         output: format!("/rpl/depth/{n}"),
     };
@@ -77,6 +83,7 @@ fn cameras_need_one_source_and_distinct_sdk_devices() {
     let cam = |n: &str, input: Option<String>, zed| DriverCamera {
         name: n.into(),
         input,
+        info_input: None,
         zed,
         output: format!("/rpl/depth/{n}"),
     };
@@ -89,4 +96,37 @@ fn cameras_need_one_source_and_distinct_sdk_devices() {
     assert_eq!(check(vec![cam("front", None, None)]), Err("cameras[0]".into()));
     assert_eq!(check(vec![cam("front", Some("/f".into()), zed(0))]), Err("cameras[0]".into()));
     assert_eq!(check(vec![cam("front", None, zed(7))]), Err("cameras[0].zed.device".into()));
+    let mut info_for_sdk = cam("front", None, zed(0));
+    info_for_sdk.info_input = Some("/front/info".into());
+    assert_eq!(check(vec![info_for_sdk]), Err("cameras[0].info_input".into()));
+}
+
+fn info(t: f64, width: u32) -> CameraInfo {
+    let header = Header::new(Time::from_secs_f64(t), "front_left_camera_optical_frame");
+    CameraInfo::pinhole(header, width, 2, [2.0, 2.0, 1.5, 0.5])
+}
+
+#[test]
+fn camera_info_is_read_beside_the_frames_and_relayed_when_it_fits_them() {
+    let mut c = core(10);
+    let front = &c.config().cameras[0];
+    assert_eq!(front.info_topic().as_deref(), Some("/front/zed_node/depth/camera_info"));
+    assert_eq!(front.info_output(), "/rpl/depth/front/camera_info");
+    let mut named = front.clone();
+    named.info_input = Some("/front/calibration".into());
+    assert_eq!(named.info_topic().as_deref(), Some("/front/calibration"));
+
+    assert!(c.on_info(0, &info(0.9, 6)), "before any frame, any usable size");
+    assert!(c.on_frame(0, &frame(1.0), 1.0));
+    assert!(c.on_info(0, &info(1.0, 4)));
+    assert!(c.on_info(0, &info(1.0, 4)), "the same calibration again");
+    assert!(!c.on_info(0, &info(1.1, 6)), "another size than the frames");
+    assert!(!c.on_info(0, &info(0.5, 4)), "older");
+    let mut broken = info(1.2, 4);
+    broken.k[4] = f64::NAN;
+    assert!(!c.on_info(0, &broken), "non-finite");
+    assert!(!c.on_info(9, &info(1.2, 4)), "no such camera");
+    let s = c.stats(0);
+    assert_eq!((s.infos, s.infos_rejected), (3, 3));
+    assert_eq!(c.stats(1).infos, 0);
 }

@@ -1,15 +1,17 @@
 //! `rpl-depth-driver`: per-camera depth frames from a source that speaks the ZED ROS 2 wrapper's
 //! topics (a ZED with the wrapper, the sim, or `rpl-mcap play` of a recording) checked and relayed
-//! to `/rpl/depth/<camera>` with their capture stamps; rate and latency per camera in the
-//! heartbeat (`<camera>_frames`, `_rejected`, `_rate_mhz`, `_latency_p50_us`, `_latency_max_us`).
-//! A camera with `zed:` instead of `input:` is read through the ZED SDK (a build with the
-//! `zed-sdk` feature; its thread's drops and errors are `<camera>_sdk_dropped`, `_sdk_errors`).
+//! to `/rpl/depth/<camera>` with their capture stamps, and its camera_info (the wrapper's, beside
+//! the depth topic) to `/rpl/depth/<camera>/camera_info`; rate and latency per camera in the
+//! heartbeat (`<camera>_frames`, `_rejected`, `_rate_mhz`, `_latency_p50_us`, `_latency_max_us`,
+//! `_infos`, `_infos_rejected`). A camera with `zed:` instead of `input:` is read through the ZED
+//! SDK (a build with the `zed-sdk` feature; the calibration is the SDK's, scaled to the retrieved
+//! size; the thread's drops and errors are `<camera>_sdk_dropped`, `_sdk_errors`).
 //! Config: `runtime:` and `driver:` (see `rpl_depth::driver::DriverConfig`).
 
 use anyhow::bail;
 use clap::Parser;
 use rpl_depth::driver::{DriverConfig, DriverCore};
-use rpl_msgs::sensor_msgs::Image;
+use rpl_msgs::sensor_msgs::{CameraInfo, Image};
 use rpl_runtime::{CommonArgs, Qos, RplNode, Wake};
 
 #[derive(Parser)]
@@ -31,7 +33,10 @@ rpl_runtime::node_file! {
 
 /// Where a camera's frames come from.
 enum Source {
-    Topic(rpl_runtime::Subscription<Image>),
+    Topic {
+        images: rpl_runtime::Subscription<Image>,
+        infos: rpl_runtime::Subscription<CameraInfo>,
+    },
     #[cfg(feature = "zed-sdk")]
     Sdk(rpl_depth::zed_sdk::ZedSource),
 }
@@ -39,9 +44,17 @@ enum Source {
 impl Source {
     fn take(&mut self) -> Option<Image> {
         match self {
-            Source::Topic(sub) => sub.take().map(|(img, _)| img),
+            Source::Topic { images, .. } => images.take().map(|(img, _)| img),
             #[cfg(feature = "zed-sdk")]
             Source::Sdk(z) => z.take(),
+        }
+    }
+
+    fn take_info(&mut self) -> Option<CameraInfo> {
+        match self {
+            Source::Topic { infos, .. } => infos.take().map(|(info, _)| info),
+            #[cfg(feature = "zed-sdk")]
+            Source::Sdk(z) => z.take_info(),
         }
     }
 }
@@ -70,29 +83,45 @@ fn main() -> anyhow::Result<()> {
     let mut node = RplNode::start("/rpl", "depth_driver", &file.runtime, &args.common)?;
     let mut sources = Vec::new();
     let mut pubs = Vec::new();
+    let mut info_pubs = Vec::new();
     for c in &file.driver.cameras {
-        sources.push(match (&c.input, &c.zed) {
-            (Some(topic), _) => Source::Topic(node.subscription::<Image>(topic, Qos::Sensor)?),
-            (None, Some(z)) => sdk_source(&c.name, z)?,
-            (None, None) => unreachable!("validated: input or zed"),
+        sources.push(match (&c.input, &c.zed, c.info_topic()) {
+            (Some(topic), _, Some(info)) => Source::Topic {
+                images: node.subscription::<Image>(topic, Qos::Sensor)?,
+                infos: node.subscription::<CameraInfo>(&info, Qos::Sensor)?,
+            },
+            (None, Some(z), _) => sdk_source(&c.name, z)?,
+            _ => unreachable!("validated: input or zed"),
         });
         pubs.push(node.publisher::<Image>(&c.output, Qos::Sensor)?);
+        info_pubs.push(node.publisher::<CameraInfo>(&c.info_output(), Qos::Sensor)?);
     }
     let mut waiter = node.waiter()?;
     for s in sources.iter_mut() {
         match s {
-            Source::Topic(sub) => waiter.register(sub)?,
+            Source::Topic { images, infos } => {
+                waiter.register(images)?;
+                waiter.register(infos)?;
+            }
             #[cfg(feature = "zed-sdk")]
             Source::Sdk(z) => waiter.register_source(z.wake_source())?,
         }
     }
     let names: Vec<String> = file.driver.cameras.iter().map(|c| c.name.clone()).collect();
     // Heartbeat counter names live as long as the node.
-    let keys: Vec<[&'static str; 5]> = names
+    let keys: Vec<[&'static str; 7]> = names
         .iter()
         .map(|n| {
-            ["frames", "rejected", "rate_mhz", "latency_p50_us", "latency_max_us"]
-                .map(|k| &*Box::leak(format!("{n}_{k}").into_boxed_str()))
+            [
+                "frames",
+                "rejected",
+                "rate_mhz",
+                "latency_p50_us",
+                "latency_max_us",
+                "infos",
+                "infos_rejected",
+            ]
+            .map(|k| &*Box::leak(format!("{n}_{k}").into_boxed_str()))
         })
         .collect();
     #[cfg(feature = "zed-sdk")]
@@ -100,7 +129,7 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .map(|s| match s {
             Source::Sdk(z) => Some(z.stats.clone()),
-            Source::Topic(_) => None,
+            Source::Topic { .. } => None,
         })
         .collect();
     #[cfg(feature = "zed-sdk")]
@@ -122,6 +151,8 @@ fn main() -> anyhow::Result<()> {
                 (s.rate_hz * 1e3) as u64,
                 (s.latency_p50 * 1e6) as u64,
                 (s.latency_max * 1e6) as u64,
+                s.infos,
+                s.infos_rejected,
             ];
             v.extend(k.iter().copied().zip(vals));
         }
@@ -145,6 +176,13 @@ fn main() -> anyhow::Result<()> {
                     && let Err(e) = pubs[i].publish(img)
                 {
                     tracing::warn!(camera = %names[i], error = %e, "frame not relayed");
+                }
+            }
+            while let Some(info) = source.take_info() {
+                if core.on_info(i, &info)
+                    && let Err(e) = info_pubs[i].publish(info)
+                {
+                    tracing::warn!(camera = %names[i], error = %e, "camera_info not relayed");
                 }
             }
         }

@@ -42,18 +42,11 @@ struct DepthIo {
     frames: Vec<String>,
 }
 
+/// The camera_info of a rendered camera. The renderer puts pixel `u`'s centre at `u + 0.5`;
+/// camera_info (ROS, OpenCV) puts it at `u`: the principal point moves by half a pixel.
 fn camera_info(stamp: Time, frame: &str, c: &rpl_raycast::CameraModel) -> CameraInfo {
-    CameraInfo {
-        header: Header::new(stamp, frame),
-        height: c.height as u32,
-        width: c.width as u32,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
-        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        ..CameraInfo::default()
-    }
+    let k = [c.fx, c.fy, c.cx - 0.5, c.cy - 0.5];
+    CameraInfo::pinhole(Header::new(stamp, frame), c.width as u32, c.height as u32, k)
 }
 
 #[derive(Default)]
