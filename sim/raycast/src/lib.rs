@@ -4,8 +4,9 @@
 //! [`Scene`] holds the one static terrain triangle mesh (the mesh MuJoCo collides with, from
 //! `rpl-terrain`) and the robot's body meshes, each canonical in its own frame, with every BVH
 //! built once. [`Scene::render_views`] renders any number of views (envs x cameras, each with
-//! its intrinsics, camera pose and body poses) in parallel: per pixel the ray is moved into each
-//! body's frame and cast with the closest hit so far as its bound, then the terrain; z-depth
+//! its intrinsics, camera pose and body poses) in parallel: per pixel the ray is cast against the
+//! terrain, then moved into each body's frame and cast with the closest hit so far as its bound
+//! (Alg. 1 casts the bodies first; the closest hit is the same); z-depth
 //! (the camera-frame z of the hit, as the ZED reports it) clipped at the far plane. Per-view
 //! culling (bodies behind the camera or past the far plane dropped, the rest tested only inside
 //! the pixel rectangle their bounding box projects to, nearest first; the terrain triangles in
@@ -194,7 +195,7 @@ pub enum Culling {
     /// Per view, bodies behind the camera or past the far plane are dropped, the rest are
     /// tested only inside the image rectangle their bounding box projects to, nearest first;
     /// the terrain triangles in view are listed per 8 x 8 pixel tile, nearest first, and a ray
-    /// is tested only against its tile's.
+    /// is tested only against its tile's, before the bodies, so its hit bounds them.
     #[default]
     Bounds,
     /// Every ray is tested against every body, then against the terrain through its BVH (the
@@ -560,7 +561,21 @@ impl Scene {
                 for u in u0..u1 {
                     // Camera-frame z of the direction is 1: times of impact are z-depths.
                     let dc = Vector::new((u as f32 + 0.5 - cx) / fx, y, 1.0);
+                    let terrain = |best: f32| match bins {
+                        Some(b) => b.cast(b.tile(u, v), dc.x, dc.y, best),
+                        None => {
+                            self.terrain.cast_local_ray(&Ray::new(origin, rot * dc), best, true)
+                        }
+                    };
                     let mut best = far;
+                    // Culled: the terrain first (a few tens of ns per ray with its tiles), so
+                    // its hit bounds every body and the parts of a body beyond the ground in
+                    // this pixel are never entered. The closest hit is the same in either order.
+                    if culling == Culling::Bounds
+                        && let Some(t) = terrain(best)
+                    {
+                        best = best.min(t);
+                    }
                     let mut left = mask;
                     while left != 0 {
                         let c = &cands[left.trailing_zeros() as usize];
@@ -577,13 +592,10 @@ impl Scene {
                             best = best.min(t);
                         }
                     }
-                    let terrain = match bins {
-                        Some(b) => b.cast(b.tile(u, v), dc.x, dc.y, best),
-                        None => {
-                            self.terrain.cast_local_ray(&Ray::new(origin, rot * dc), best, true)
-                        }
-                    };
-                    if let Some(t) = terrain {
+                    // Alg. 1 as written: the bodies, then the terrain.
+                    if culling == Culling::None
+                        && let Some(t) = terrain(best)
+                    {
                         best = best.min(t);
                     }
                     rows[dv * w + u] = best;
