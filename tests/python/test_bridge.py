@@ -21,10 +21,9 @@ import time
 
 import pytest
 
-
 from conftest import REPO, bin_dir, next_domain
 from cyclone_peer import (
-    CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, STATE_RAMP, STATE_ZERO_TORQUE, BridgeStatus_,
+    CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, STATE_ZERO_TORQUE, BridgeStatus_,
     DataReader, DataWriter, DomainParticipant, Header_, IMUState_, JointTargets_, LocomotionCommand_, LowCmd_,
     LowState_, MotorState_, Time_, Topic,
 )
@@ -240,11 +239,17 @@ def test_fault_injection_against_the_sim():
         log = tempfile.TemporaryFile(mode="w+")
         bridge = start("rpl-bridge", *bridge_args, "--log-format", "json", "--log", "info", log=log)
         procs[1] = bridge
-        rec.wait_state(STATE_RAMP, 20)
-        time.sleep(0.2)
-        log.seek(0)
-        events = [json.loads(line) for line in log.read().splitlines() if line.startswith("{")]
-        moves = [(e["from"], e["to"]) for e in events if e.get("message") == "bridge transition"]
+        # Its first transition, from its log: the robot lies where damping let it down, so the
+        # ramp may last only until the tilt check sends it back to damping, too briefly for the
+        # status reader to see.
+        deadline = time.monotonic() + 20
+        moves = []
+        while not moves and time.monotonic() < deadline:
+            time.sleep(0.1)
+            log.seek(0)
+            lines = log.read().split("\n")[:-1]  # whole lines only
+            events = [json.loads(line) for line in lines if line.startswith("{")]
+            moves = [(e["from"], e["to"]) for e in events if e.get("message") == "bridge transition"]
         assert moves and moves[0] == ("ZeroTorque", "Ramp"), f"a new bridge starts in zero torque: {moves}"
         rec.running = False
     finally:
