@@ -76,15 +76,16 @@ ros_message!(CameraInfo, "defs", "sensor_msgs", "CameraInfo", [Header, RegionOfI
 
 impl CameraInfo {
     /// A rectified, distortion-free pinhole camera of `width x height` pixels (focal lengths and
-    /// principal point in pixels), as the ZED ROS 2 wrapper publishes for its depth image.
+    /// principal point in pixels, pixel centres at integer coordinates), as the ZED ROS 2
+    /// wrapper publishes for a ZED 2i's depth image (`rational_polynomial`, eight zeros).
     pub fn pinhole(header: Header, width: u32, height: u32, k: [f64; 4]) -> CameraInfo {
         let [fx, fy, cx, cy] = k;
         CameraInfo {
             header,
             height,
             width,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
+            distortion_model: "rational_polynomial".into(),
+            d: vec![0.0; 8],
             k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
             r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
@@ -93,7 +94,8 @@ impl CameraInfo {
     }
 
     /// Whether it describes a usable camera: a non-empty image, finite calibration, positive
-    /// focal lengths and `k`'s last row `0 0 1`.
+    /// focal lengths and `k`'s last row `0 0 1` (whatever the distortion model and its number
+    /// of coefficients, none included).
     pub fn is_usable(&self) -> bool {
         let k = &self.k;
         self.width > 0
@@ -169,5 +171,12 @@ mod tests {
             assert!(!bad.is_usable(), "case {n}");
         }
         assert!(!CameraInfo::default().is_usable());
+        // Other shapes publishers use: the original ZED's plumb_bob with five, or no `d` at all.
+        let mut plumb = info.clone();
+        (plumb.distortion_model, plumb.d) = ("plumb_bob".into(), vec![0.0; 5]);
+        let mut bare = info.clone();
+        (bare.distortion_model, bare.d) = (String::new(), vec![]);
+        assert!(plumb.is_usable() && bare.is_usable());
+        assert_eq!((info.distortion_model.as_str(), info.d.len()), ("rational_polynomial", 8));
     }
 }

@@ -17,7 +17,8 @@ MSGS = REPO / "msgs"
 
 # The RTPS port mapping (7400 + 250 * domain + ...) stops at domain 232, and the nodes refuse a
 # higher one. Every test takes its domain here, so a long run wraps around instead of running off
-# the end; the start depends on the pid so two runs side by side rarely share a domain.
+# the end. The start depends on the pid: two runs side by side share domains only when their
+# starts lie within a run's length (~60 domains) of each other.
 _domain_counter = itertools.count(os.getpid() % 200)
 
 

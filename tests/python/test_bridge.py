@@ -18,12 +18,13 @@ import struct
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
 from conftest import REPO, bin_dir, next_domain
 from cyclone_peer import (
-    CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, STATE_ZERO_TORQUE, BridgeStatus_,
+    CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, BridgeStatus_,
     DataReader, DataWriter, DomainParticipant, Header_, IMUState_, JointTargets_, LocomotionCommand_, LowCmd_,
     LowState_, MotorState_, Time_, Topic,
 )
@@ -236,7 +237,8 @@ def test_fault_injection_against_the_sim():
         # 4. Kill the bridge and start a new one: it re-acquires the state and starts from zero torque.
         bridge.kill()
         bridge.wait()
-        log = tempfile.TemporaryFile(mode="w+")
+        log_path = Path(tempfile.mkdtemp()) / "bridge.log"
+        log = open(log_path, "w")
         bridge = start("rpl-bridge", *bridge_args, "--log-format", "json", "--log", "info", log=log)
         procs[1] = bridge
         # Its first transition, from its log: the robot lies where damping let it down, so the
@@ -246,8 +248,7 @@ def test_fault_injection_against_the_sim():
         moves = []
         while not moves and time.monotonic() < deadline:
             time.sleep(0.1)
-            log.seek(0)
-            lines = log.read().split("\n")[:-1]  # whole lines only
+            lines = log_path.read_text().split("\n")[:-1]  # whole lines only
             events = [json.loads(line) for line in lines if line.startswith("{")]
             moves = [(e["from"], e["to"]) for e in events if e.get("message") == "bridge transition"]
         assert moves and moves[0] == ("ZeroTorque", "Ramp"), f"a new bridge starts in zero torque: {moves}"

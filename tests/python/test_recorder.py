@@ -8,7 +8,6 @@ into a complete, indexed one.
 import json
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -90,6 +90,9 @@ impl Validate for DriverConfig {
                 }
                 _ => return Err(KeyError::new(key, "needs exactly one of `input` and `zed`")),
             }
+            if c.info_input.is_some() && c.info_input == c.input {
+                return Err(KeyError::new(format!("{key}.info_input"), "is the depth topic"));
+            }
             if c.zed.is_some() && c.info_input.is_some() {
                 return Err(KeyError::new(
                     format!("{key}.info_input"),
@@ -228,7 +231,6 @@ impl DriverCore {
         let stamp = secs(&info.header);
         let ok = info.is_usable()
             && c.size.is_none_or(|s| s == (info.width, info.height))
-            && stamp.is_finite()
             && c.last_info_stamp.is_none_or(|l| stamp >= l);
         if !ok {
             c.stats.infos_rejected += 1;

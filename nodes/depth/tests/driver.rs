@@ -99,6 +99,9 @@ fn cameras_need_one_source_and_distinct_sdk_devices() {
     let mut info_for_sdk = cam("front", None, zed(0));
     info_for_sdk.info_input = Some("/front/info".into());
     assert_eq!(check(vec![info_for_sdk]), Err("cameras[0].info_input".into()));
+    let mut info_is_depth = cam("front", Some("/f".into()), None);
+    info_is_depth.info_input = Some("/f".into());
+    assert_eq!(check(vec![info_is_depth]), Err("cameras[0].info_input".into()));
 }
 
 fn info(t: f64, width: u32) -> CameraInfo {

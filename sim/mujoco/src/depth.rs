@@ -160,7 +160,8 @@ pub struct Frame<'a> {
     pub camera: usize,
     /// Capture time (sim s).
     pub stamp: f64,
-    /// The camera's model (after randomization): size and intrinsics for camera_info.
+    /// The camera's model (after randomization): size and intrinsics (pixel centres at
+    /// `u + 0.5`; camera_info's principal point is half a pixel less).
     pub model: &'a CameraModel,
     /// Depth in metres with the ZED conventions, row-major.
     pub data: &'a [f32],

@@ -400,9 +400,11 @@ impl Scene {
     }
 
     /// Renders every view (the paper's Alg. 1) into `out`, one `height x width` image per view
-    /// in order (all views must share the image size). Per pixel: the robot's bodies first, each
-    /// with the ray moved into its frame and the closest hit so far as the bound, then the
-    /// terrain within that bound; depth clipped at the far plane. Parallel over bands of rows of
+    /// in order (all views must share the image size). Per pixel, culled
+    /// ([`Culling::Bounds`]): the terrain, then the robot's bodies, each with the ray moved into
+    /// its frame and the closest hit so far as the bound; as Alg. 1 is written
+    /// ([`Culling::None`]): the bodies first, then the terrain within their bound. Either way the
+    /// closest hit, clipped at the far plane. Parallel over bands of rows of
     /// every image (rayon); nothing is allocated once the scene's tile-list buffers have grown
     /// to the views in flight (the first frames).
     pub fn render_views(
