@@ -116,7 +116,10 @@ def test_the_relay_connects_late_and_reconnects(tmp_path):
             logs.append(Path(log.name))
             head = peer(port, "interop", log)
             deadline = time.monotonic() + 20
-            while '"client"' not in logs[-1].read_text():
+            # Both ends: the headset saw the call, and the relay had its answer (killed between
+            # the two, the headset would leave the relay's call unanswered).
+            while ('"client"' not in logs[-1].read_text()
+                   or (tmp_path / "teleop.log").read_text().count("headset connected") < k + 1):
                 assert time.monotonic() < deadline, f"no connection to headset #{k}"
                 time.sleep(0.1)
             head.kill()
