@@ -89,8 +89,11 @@ def test_the_remote_walks_the_command_and_a_stalled_remote_stops_it(tmp_path):
     assert before and all(c["mode"] == 0 and c["vx"] == 0.0 for c in before), "nothing before enable and walk"
     walking = [(s, c) for s, c in stamped if 1.7 <= s <= 3.99]
     assert walking and all(c["mode"] == 1 for _, c in walking)
+    # The acceleration limit (0.8 m/s^2) over each pair of commands received, by their stamps: a
+    # command the echo missed must not read as a jump.
+    assert all(b["vx"] - a["vx"] <= 0.8 * (tb - ta) + 1e-4 for (ta, a), (tb, b) in zip(walking, walking[1:])), \
+        "acceleration limit"
     vx = [c["vx"] for _, c in walking]
-    assert all(b - a <= 0.8 * 0.02 + 1e-4 for a, b in zip(vx, vx[1:])), "acceleration limit"
     assert abs(vx[-1] - 0.8) < 1e-3, f"reaches the full-stick speed: {vx[-1]}"
     assert cmds[-1]["mode"] == 0 and cmds[-1]["vx"] == 0.0, "a stalled remote ends in stance at rest"
 
