@@ -11,14 +11,12 @@
 """
 
 import json
-import tempfile
 import math
 import signal
 import struct
 import subprocess
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -167,7 +165,7 @@ class Recorder(threading.Thread):
         pytest.fail(f"bridge never reached state {state} (last: {s.state if s else None}, {s.reason if s else ''})")
 
 
-def test_fault_injection_against_the_sim():
+def test_fault_injection_against_the_sim(tmp_path):
     domain = next_domain()
     net = ["--network", "loopback", "--domain-id", str(domain)]
     sim = start("rpl-sim", "--config", str(SIM_CFG), *net, "--set", "sim.mode=realtime")
@@ -237,7 +235,7 @@ def test_fault_injection_against_the_sim():
         # 4. Kill the bridge and start a new one: it re-acquires the state and starts from zero torque.
         bridge.kill()
         bridge.wait()
-        log_path = Path(tempfile.mkdtemp()) / "bridge.log"
+        log_path = tmp_path / "bridge.log"
         log = open(log_path, "w")
         bridge = start("rpl-bridge", *bridge_args, "--log-format", "json", "--log", "info", log=log)
         procs[1] = bridge

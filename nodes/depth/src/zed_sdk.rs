@@ -2,8 +2,8 @@
 //! API (via the shim `nodes/depth/zed/rpl_zed.c`, compiled against the installed headers),
 //! grabs, retrieves depth at the configured size and hands the newest frame, with a camera_info
 //! of the left camera's calibration scaled to that size and stamped like the frame, to the
-//! driver's loop, waking it through a socket pair. A camera that keeps failing is closed and reopened
-//! with a growing pause.
+//! driver's loop, waking it through a socket pair. A camera that keeps failing is closed and
+//! reopened with a growing pause.
 //!
 //! What it does not do: build without the SDK (`/usr/local/zed`, or `ZED_SDK_ROOT`), or
 //! publish: the driver's loop checks and relays the frames like any other source.

@@ -1,8 +1,8 @@
 //! `rpl-depth-driver`: per-camera depth frames from a source that speaks the ZED ROS 2 wrapper's
 //! topics (a ZED with the wrapper, the sim, or `rpl-mcap play` of a recording) checked and relayed
 //! to `/rpl/depth/<camera>` with their capture stamps, and its camera_info (the wrapper's, beside
-//! the depth topic, or from `info_input`) to `/rpl/depth/<camera>/camera_info`; rate and latency per camera in the
-//! heartbeat (`<camera>_frames`, `_rejected`, `_rate_mhz`, `_latency_p50_us`, `_latency_max_us`,
+//! the depth topic, or from `info_input`) to `/rpl/depth/<camera>/camera_info`; rate and latency
+//! per camera in the heartbeat (`<camera>_frames`, `_rejected`, `_rate_mhz`, `_latency_p50_us`, `_latency_max_us`,
 //! `_infos`, `_infos_rejected`). A camera with `zed:` instead of `input:` is read through the ZED
 //! SDK (a build with the `zed-sdk` feature; the calibration is the SDK's, scaled to the retrieved
 //! size; the thread's drops and errors are `<camera>_sdk_dropped`, `_sdk_errors`).
