@@ -155,7 +155,9 @@ macro_rules! all_types {
             rpl_msgs::DepthObservation,
             rpl_msgs::BridgeStatus,
             rpl_msgs::BridgeRequest,
-            rpl_msgs::NodeHealth
+            rpl_msgs::NodeHealth,
+            rpl_msgs::HeightScan,
+            rpl_msgs::TaskStatus
         }
     };
 }

@@ -314,6 +314,53 @@ impl NodeHealth {
     pub const LEVEL_ERROR: u8 = 2;
 }
 
+/// Terrain heights around the robot for privileged (teacher) policies, from the sim's ground
+/// truth: a grid in the pelvis yaw frame, each value `pelvis_z - terrain_z` (m), `+inf` where no
+/// terrain is under the point.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct HeightScan {
+    /// Stamp: the sim time of the state it was computed from.
+    pub header: Header,
+    /// LowState tick of that state.
+    pub tick: u32,
+    /// Point offsets along x (m), rear to front.
+    pub x: Vec<f32>,
+    /// Point offsets along y (m), right to left.
+    pub y: Vec<f32>,
+    /// `x.len() * y.len()` values, x-major: index `y.len() * ix + iy`.
+    pub data: Vec<f32>,
+}
+ros_message!(HeightScan, "ros2", "rpl_msgs", "HeightScan", [Header]);
+
+/// The state of a scripted task with a verdict (e.g. crossing RPL's sim-to-sim course).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TaskStatus {
+    /// Stamp (sim time).
+    pub header: Header,
+    /// The task's name.
+    pub task: String,
+    /// `STATE_*`.
+    pub state: u8,
+    /// The phase now.
+    pub phase: String,
+    /// Why it passed or failed (empty while running).
+    pub reason: String,
+    /// How far it got: the pelvis x reached in the current leg (m).
+    pub progress: f64,
+    /// Seconds of the task so far (sim time).
+    pub elapsed: f64,
+}
+ros_message!(TaskStatus, "ros2", "rpl_msgs", "TaskStatus", [Header]);
+
+impl TaskStatus {
+    /// Not decided yet.
+    pub const STATE_RUNNING: u8 = 0;
+    /// Passed.
+    pub const STATE_PASS: u8 = 1;
+    /// Failed.
+    pub const STATE_FAIL: u8 = 2;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -413,5 +460,9 @@ mod tests {
         check(nh, "LEVEL_OK", 0);
         check(nh, "LEVEL_WARN", 1);
         check(nh, "LEVEL_ERROR", 2);
+        let ts = TaskStatus::TYPE.definition;
+        check(ts, "STATE_RUNNING", u64::from(TaskStatus::STATE_RUNNING));
+        check(ts, "STATE_PASS", u64::from(TaskStatus::STATE_PASS));
+        check(ts, "STATE_FAIL", u64::from(TaskStatus::STATE_FAIL));
     }
 }

@@ -16,6 +16,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/BridgeStatus.msg"
   "msg/BridgeRequest.msg"
   "msg/NodeHealth.msg"
+  "msg/HeightScan.msg"
+  "msg/TaskStatus.msg"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -4,7 +4,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rpl_depth::{
-    DepthError, Dfsv, Downsample, Fill, MaskMode, Normalize, Preprocess, Rsm,
+    DepthError, Dfsv, Downsample, Fill, MaskMode, Method, Normalize, Preprocess, Rsm,
     node::{DepthConfig, DepthCore, Mode},
 };
 use rpl_msgs::{builtin_interfaces::Time, rpl_msgs::LocomotionCommand, sensor_msgs::Image};
@@ -12,6 +12,7 @@ use rpl_runtime::config::{self, Origin, Validate};
 
 fn pre(w: usize, h: usize, ow: usize, oh: usize) -> Preprocess {
     Preprocess {
+        method: Method::Block,
         in_width: w,
         in_height: h,
         out_width: ow,
@@ -19,8 +20,9 @@ fn pre(w: usize, h: usize, ow: usize, oh: usize) -> Preprocess {
         near: 0.3,
         far: 3.0,
         nan: Fill::Far,
-        downsample: Downsample::Mean,
-        normalize: Normalize::Metres,
+        miss_depth: None,
+        downsample: Some(Downsample::Mean),
+        normalize: Some(Normalize::Metres),
     }
 }
 
@@ -32,11 +34,11 @@ fn invalid_pixels_are_filled_clipped_and_blocks_reduced() {
     let p = pre(4, 2, 2, 1);
     p.run("front", &img, 4, 2, &mut out).expect("run");
     assert_eq!(out, [(1.0 + 2.0 + 0.3 + 3.0) / 4.0, (3.0 + 3.0 + 0.3 + 2.0) / 4.0]);
-    let min = Preprocess { downsample: Downsample::Min, nan: Fill::Near, ..p.clone() };
+    let min = Preprocess { downsample: Some(Downsample::Min), nan: Fill::Near, ..p.clone() };
     min.run("front", &img, 4, 2, &mut out).expect("run");
     assert_eq!(out, [0.3, 0.3]);
     let mut unit = [1.5f32, 3.0, 0.3];
-    Preprocess { normalize: Normalize::Unit, ..p.clone() }.normalize_in_place(&mut unit);
+    Preprocess { normalize: Some(Normalize::Unit), ..p.clone() }.normalize_in_place(&mut unit);
     assert_eq!(unit, [(1.5 - 0.3) / 2.7, 1.0, 0.0]);
     // The ZED size to the policy's: 240 x 135 -> 48 x 27, 5 x 5 blocks.
     let zed: Vec<f32> = (0..240 * 135).map(|i| ((i % 240) / 5) as f32 * 0.05 + 0.3).collect();
@@ -226,22 +228,58 @@ fn collect_mode_masks_with_seeded_modes_and_config_errors_name_the_key() {
     assert!(err(&["dfsv.bogus=1"]).contains("bogus"));
 }
 
+#[derive(serde::Deserialize)]
+struct ShippedFile {
+    #[allow(dead_code)]
+    runtime: serde_yaml_ng::Value,
+    depth: DepthConfig,
+}
+
+fn shipped(name: &str) -> DepthConfig {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/depth").join(name);
+    let text = std::fs::read_to_string(&path).expect("config");
+    let f: ShippedFile = serde_yaml_ng::from_str(&text).expect("parse");
+    f.depth.validate().expect("valid");
+    f.depth
+}
+
 #[test]
 fn the_shipped_config_loads_and_fits_the_student() {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/depth/front_rear.yaml");
-    #[derive(serde::Deserialize)]
-    struct File {
-        #[allow(dead_code)]
-        runtime: serde_yaml_ng::Value,
-        depth: DepthConfig,
-    }
-    let text = std::fs::read_to_string(&path).expect("config");
-    let f: File = serde_yaml_ng::from_str(&text).expect("parse");
-    f.depth.validate().expect("valid");
+    let d = shipped("front_rear.yaml");
+    assert_eq!((d.cameras.len(), d.preprocess.out_width, d.preprocess.out_height), (2, 48, 27));
+    assert_eq!(d.mode, Mode::Deploy);
+    assert_eq!((d.preprocess.method, d.delay_frames), (Method::Block, 0), "defaults unchanged");
+}
+
+#[test]
+fn the_shipped_rpl_config_is_the_released_sim2sim_preprocessing() {
+    let d = shipped("rpl_front_back.yaml");
+    let names: Vec<_> = d.cameras.iter().map(|c| (c.name.as_str(), c.topic.as_str())).collect();
     assert_eq!(
-        (f.depth.cameras.len(), f.depth.preprocess.out_width, f.depth.preprocess.out_height),
-        (2, 48, 27)
+        names,
+        [
+            ("front", "/front/zed_node/depth/depth_registered"),
+            ("back", "/back/zed_node/depth/depth_registered")
+        ]
     );
-    assert_eq!(f.depth.mode, Mode::Deploy);
+    let p = &d.preprocess;
+    assert_eq!(p.method, Method::Rpl);
+    assert_eq!((p.in_width, p.in_height, p.out_width, p.out_height), (240, 135, 48, 27));
+    assert_eq!((p.near, p.far, p.normalization()), (0.1, 2.0, Normalize::Centred));
+    assert_eq!(p.miss_depth(), 100.0);
+    assert_eq!((d.delay_frames, d.mode), (1, Mode::Deploy));
+    assert!(d.dfsv.is_none() && d.rsm.is_none());
+    // Two images through the node: the first capture at once, its DFSV scales 1, centred.
+    let mut core = DepthCore::new(d);
+    let img = image(240, 135, 3, |i| 0.1 + (i % 240) as f32 * 0.01);
+    assert!(core.on_image(0, &img, 0.0).is_none());
+    let obs = core.on_image(1, &img, 0.0).expect("first capture");
+    assert_eq!(obs.camera_names, ["front", "back"]);
+    assert_eq!(obs.dfsv_scales, [1.0, 1.0]);
+    // 5x down: column x of the output samples column 5 x + 2.
+    let want = |x: usize| ((0.1 + (5 * x + 2) as f32 * 0.01).clamp(0.1, 2.0) - 0.1) / 1.9 - 0.5;
+    for (k, v) in obs.data.iter().enumerate() {
+        assert_eq!(*v, want(k % 48), "value {k}");
+    }
 }

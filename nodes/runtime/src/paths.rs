@@ -1,11 +1,25 @@
-//! Where third-party assets live. Configs name asset files as `{assets}/robots/...`; `{assets}`
+//! Where third-party files live. Configs name asset files as `{assets}/robots/...`; `{assets}`
 //! is the one documented setting `RPL_ASSETS`, defaulting to `../shared/assets` next to the
-//! source tree this binary was built from. Also where the benchmarks' Python is.
+//! source tree this binary was built from. Model weights a user downloads (RPL's released
+//! student and teachers) are named `{models}/...`: the setting `RPL_MODELS`, defaulting to
+//! `models/` in that source tree (git-ignored: weights are never committed). Also where the
+//! benchmarks' Python is.
 
 use std::path::{Path, PathBuf};
 
 /// The environment variable that points at the assets folder.
 pub const ASSETS_ENV: &str = "RPL_ASSETS";
+
+/// The environment variable that points at downloaded model weights.
+pub const MODELS_ENV: &str = "RPL_MODELS";
+
+/// The models folder: `$RPL_MODELS`, else `<workspace>/models`.
+pub fn models_dir() -> PathBuf {
+    match std::env::var_os(MODELS_ENV) {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models"),
+    }
+}
 
 /// The assets folder: `$RPL_ASSETS`, else `<workspace>/../shared/assets`.
 pub fn assets_dir() -> PathBuf {
@@ -24,14 +38,17 @@ pub fn venv_python() -> PathBuf {
     }
 }
 
-/// Expands `{assets}` in a configured path; a relative result is taken relative to `base` (the
-/// directory of the config file that named it).
+/// Expands `{assets}` and `{models}` in a configured path; a relative result is taken relative
+/// to `base` (the directory of the config file that named it).
 pub fn expand(path: &str, base: Option<&Path>) -> PathBuf {
-    let expanded = if path.contains("{assets}") {
-        PathBuf::from(path.replace("{assets}", &assets_dir().to_string_lossy()))
-    } else {
-        PathBuf::from(path)
-    };
+    let mut expanded = path.to_string();
+    if expanded.contains("{assets}") {
+        expanded = expanded.replace("{assets}", &assets_dir().to_string_lossy());
+    }
+    if expanded.contains("{models}") {
+        expanded = expanded.replace("{models}", &models_dir().to_string_lossy());
+    }
+    let expanded = PathBuf::from(expanded);
     match base {
         Some(b) if expanded.is_relative() => b.join(expanded),
         _ => expanded,
@@ -47,6 +64,9 @@ mod tests {
         let a = expand("{assets}/robots/x.xml", None);
         assert!(a.ends_with("robots/x.xml"));
         assert!(a.starts_with(assets_dir()));
+        let m = expand("{models}/student.onnx", None);
+        assert!(m.ends_with("student.onnx"));
+        assert!(m.starts_with(models_dir()));
         assert_eq!(expand("m.xml", Some(Path::new("/cfg"))), PathBuf::from("/cfg/m.xml"));
         assert_eq!(expand("/abs/m.xml", Some(Path::new("/cfg"))), PathBuf::from("/abs/m.xml"));
     }
