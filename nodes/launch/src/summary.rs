@@ -80,6 +80,61 @@ pub fn is_drop_counter(name: &str) -> bool {
         .any(|k| name.contains(k))
 }
 
+/// The scenario's task (a course crossing) and its verdict.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TaskSeen {
+    /// The task's name.
+    pub task: String,
+    /// `PASS` or `FAIL`.
+    pub verdict: String,
+    /// Why.
+    pub reason: String,
+    /// The phase it ended in.
+    pub phase: String,
+    /// How far it got (the pelvis x reached in the last leg, m).
+    pub progress: f64,
+    /// Sim seconds of the task.
+    pub elapsed: f64,
+}
+
+impl TaskSeen {
+    /// The last status seen; a task without a verdict failed (with the run's failure, if any,
+    /// as the reason).
+    pub fn from_status(t: &rpl_msgs::rpl_msgs::TaskStatus, run_failure: Option<&str>) -> TaskSeen {
+        use rpl_msgs::rpl_msgs::TaskStatus;
+        let (verdict, reason) = match t.state {
+            TaskStatus::STATE_PASS => ("PASS", t.reason.clone()),
+            TaskStatus::STATE_FAIL => ("FAIL", t.reason.clone()),
+            _ => (
+                "FAIL",
+                match run_failure {
+                    Some(f) => format!(
+                        "the run failed before a verdict ({} at pelvis x {:.2} m, {:.2} s): {f}",
+                        t.phase, t.progress, t.elapsed
+                    ),
+                    None => format!(
+                        "no verdict by the end of the run ({} at pelvis x {:.2} m, {:.2} s)",
+                        t.phase, t.progress, t.elapsed
+                    ),
+                },
+            ),
+        };
+        TaskSeen {
+            task: t.task.clone(),
+            verdict: verdict.into(),
+            reason,
+            phase: t.phase.clone(),
+            progress: t.progress,
+            elapsed: t.elapsed,
+        }
+    }
+
+    /// Whether it passed.
+    pub fn passed(&self) -> bool {
+        self.verdict == "PASS"
+    }
+}
+
 /// The whole summary.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -120,6 +175,8 @@ pub struct Summary {
     pub nodes: Vec<NodeEnd>,
     /// Launcher notes (e.g. a node that had to be killed).
     pub notes: Vec<String>,
+    /// The scenario's task verdict (course scenarios).
+    pub task: Option<TaskSeen>,
 }
 
 impl Summary {
@@ -141,6 +198,9 @@ impl Summary {
             self.scenario.as_deref().unwrap_or("none"),
             self.pace
         );
+        if let Some(t) = &self.task {
+            let _ = writeln!(s, "  {}: {} ({})", t.task, t.verdict, t.reason);
+        }
         if let Some(f) = &self.failure {
             let _ = writeln!(s, "  failure: {f}");
         }

@@ -5,7 +5,13 @@
 //! `rpl-scenario` node publishes it on sim time, each command stamped with the time it applies
 //! from and sent ahead of that time, so a policy can apply it exactly on its tick.
 //!
-//! What it does not do: no teleoperation, no feedback from the robot.
+//! A scenario may instead be a closed-loop [`course::Course`] crossing with a verdict (RPL's
+//! sim-to-sim course check): the node then steers from the sim's ground truth and publishes the
+//! verdict on `/rpl/scenario/status`.
+//!
+//! What it does not do: no teleoperation; feedback only from the sim's ground truth (courses).
+
+pub mod course;
 
 use std::collections::BTreeMap;
 
@@ -136,7 +142,11 @@ pub struct Scenario {
     #[serde(default = "d_lead")]
     pub lead: f64,
     /// The segments, in order from t = 0; after the last one its command stays.
+    #[serde(default)]
     pub segments: Vec<Segment>,
+    /// A closed-loop course crossing instead of segments.
+    #[serde(default)]
+    pub course: Option<course::Course>,
 }
 
 fn d_period() -> f64 {
@@ -175,8 +185,13 @@ impl Validate for Scenario {
                 return Err(KeyError::new(key, "must be > 0 s"));
             }
         }
-        if self.segments.is_empty() {
-            return Err(KeyError::new("segments", "needs at least one segment"));
+        match (&self.course, self.segments.is_empty()) {
+            (Some(c), true) => c.validate().map_err(|e| e.under("course"))?,
+            (Some(_), false) => {
+                return Err(KeyError::new("course", "give either `segments` or a `course`"));
+            }
+            (None, true) => return Err(KeyError::new("segments", "needs at least one segment")),
+            (None, false) => {}
         }
         for (i, s) in self.segments.iter().enumerate() {
             if !(s.duration.is_finite() && s.duration > 0.0) {
@@ -209,25 +224,42 @@ impl Validate for Scenario {
 }
 
 impl Scenario {
-    /// Total length of the segments (s).
+    /// Total length of the segments, or the longest a course can take (s).
     pub fn duration(&self) -> f64 {
-        self.segments.iter().map(|s| s.duration).sum()
+        match &self.course {
+            Some(c) => c.duration(),
+            None => self.segments.iter().map(|s| s.duration).sum(),
+        }
     }
 
-    /// The segment in force at `t` and the time into it.
-    fn segment(&self, t: f64) -> (&Segment, f64) {
+    /// The segment in force at `t` and the time into it (a stance segment when there are none).
+    fn segment(&self, t: f64) -> (std::borrow::Cow<'_, Segment>, f64) {
         let mut start = 0.0;
         for s in &self.segments {
             if t < start + s.duration {
-                return (s, (t - start).max(0.0));
+                return (std::borrow::Cow::Borrowed(s), (t - start).max(0.0));
             }
             start += s.duration;
         }
-        let last = self.segments.last().unwrap_or_else(|| unreachable!("validated: not empty"));
-        (last, t - (start - last.duration))
+        match self.segments.last() {
+            Some(last) => (std::borrow::Cow::Borrowed(last), t - (start - last.duration)),
+            None => (
+                std::borrow::Cow::Owned(Segment {
+                    duration: 1.0,
+                    gait: Gait::Stance,
+                    vx: 0.0,
+                    vy: 0.0,
+                    yaw_rate: 0.0,
+                    base_height: d_height(),
+                    waist: [0.0; 3],
+                    upper_body: BTreeMap::new(),
+                }),
+                0.0,
+            ),
+        }
     }
 
-    /// The commands in force at `t`, stamped `t`.
+    /// The commands in force at `t`, stamped `t` (segments; a course's stance start otherwise).
     pub fn at(&self, t: f64) -> (LocomotionCommand, UpperBodyCommand) {
         let (s, local) = self.segment(t);
         let header = Header::new(Time::from_secs_f64(t), "");

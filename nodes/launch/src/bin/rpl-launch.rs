@@ -15,13 +15,17 @@ use rpl_launch::{
     G1_JOINTS,
     monitor::{Command, Monitor, Pelvis, csv_header, csv_line},
     profile::{NodeCommand, Pace, Profile, Role, RunOptions, Target},
-    summary::{BridgeSeen, Dropped, NodeEnd, Outcome, Summary, Transition, is_drop_counter},
+    summary::{
+        BridgeSeen, Dropped, NodeEnd, Outcome, Summary, TaskSeen, Transition, is_drop_counter,
+    },
     supervise::{Proc, describe, find_bin, stop_all},
 };
 use rpl_msgs::{
     builtin_interfaces::Time,
     nav_msgs::Odometry,
-    rpl_msgs::{BridgeRequest, BridgeStatus, JointTargets, LocomotionCommand, NodeHealth},
+    rpl_msgs::{
+        BridgeRequest, BridgeStatus, JointTargets, LocomotionCommand, NodeHealth, TaskStatus,
+    },
     std_msgs::Header,
     unitree_hg::{LowCmd, LowState},
 };
@@ -174,6 +178,7 @@ struct Topics {
     loco: Subscription<LocomotionCommand>,
     status: Subscription<BridgeStatus>,
     health: Subscription<NodeHealth>,
+    task: Subscription<TaskStatus>,
     request: Publisher<BridgeRequest>,
 }
 
@@ -189,6 +194,8 @@ struct Watch {
     /// When the first LowState arrived (the run proper, after start-up).
     first_state: Option<Instant>,
     csv_error: Option<String>,
+    /// The scenario's task (a course), as last reported.
+    task: Option<TaskStatus>,
 }
 
 fn secs(t: Option<Time>) -> Option<f64> {
@@ -258,6 +265,9 @@ impl Watch {
         }
         while let Some((h, _)) = io.health.take() {
             self.health.insert(h.node.clone(), h);
+        }
+        while let Some((t, _)) = io.task.take() {
+            self.task = Some(t);
         }
         while let Some(row) = self.monitor.take_row() {
             if self.csv_error.is_none()
@@ -404,6 +414,7 @@ fn run() -> anyhow::Result<ExitCode> {
         loco: node.subscription("/rpl/cmd/locomotion", Qos::Monitor)?,
         status: node.subscription("/rpl/bridge/status", Qos::Latched)?,
         health: node.subscription(HEALTH_TOPIC, Qos::Monitor)?,
+        task: node.subscription("/rpl/scenario/status", Qos::Latched)?,
         request: node.publisher("/rpl/bridge/request", Qos::Command)?,
     };
     let mut waiter = node.waiter()?;
@@ -418,6 +429,7 @@ fn run() -> anyhow::Result<ExitCode> {
     waiter.register(&mut io.loco)?;
     waiter.register(&mut io.status)?;
     waiter.register(&mut io.health)?;
+    waiter.register(&mut io.task)?;
 
     let csv_path = run_dir.join("trajectory.csv");
     let csv_file = std::fs::File::create(&csv_path)
@@ -434,6 +446,7 @@ fn run() -> anyhow::Result<ExitCode> {
         started: Instant::now(),
         first_state: None,
         csv_error: None,
+        task: None,
     };
     let say = |s: &str| {
         if !args.quiet {
@@ -501,6 +514,17 @@ fn run() -> anyhow::Result<ExitCode> {
             {
                 fall_reported = true;
                 say(&format!("the robot FELL at {t:.2} s"));
+            }
+            // A task's verdict ends the run as the sim's end would.
+            if let Some(t) = w.task.as_ref().filter(|t| t.state != TaskStatus::STATE_RUNNING) {
+                say(&format!(
+                    "{} {}: {}",
+                    t.task,
+                    if t.state == TaskStatus::STATE_PASS { "PASS" } else { "FAIL" },
+                    t.reason
+                ));
+                completed = true;
+                break;
             }
             // The sim's clean exit at its duration is the end of the run.
             if let Some(si) = commands.iter().position(|c| c.role == Role::Sim)
@@ -685,7 +709,12 @@ fn run() -> anyhow::Result<ExitCode> {
     if sim && !completed && failure.is_none() && !interrupted {
         notes.push("the run ended without the sim finishing".into());
     }
+    let task = w
+        .task
+        .as_ref()
+        .map(|t| TaskSeen::from_status(t, failure.as_ref().map(|f| f.reason.as_str())));
     let summary = Summary {
+        task,
         outcome,
         failure: failure.as_ref().map(|f| f.reason.clone()),
         failure_log,
@@ -720,6 +749,9 @@ fn run() -> anyhow::Result<ExitCode> {
         Outcome::Failed => ExitCode::from(1),
         Outcome::Interrupted => ExitCode::from(130),
         Outcome::Completed if summary.observed.fell => ExitCode::from(3),
+        Outcome::Completed if summary.task.as_ref().is_some_and(|t| !t.passed()) => {
+            ExitCode::from(4)
+        }
         Outcome::Completed => ExitCode::SUCCESS,
     })
 }

@@ -3,6 +3,13 @@
 //! `lead` seconds ahead; while sim time stands still, the window ahead is published again every
 //! `republish` seconds (stamped commands are idempotent), so a late-joining policy still gets
 //! it. Topics: `/rpl/cmd/locomotion` and `/rpl/cmd/upper_body` (Command QoS).
+//!
+//! A course scenario (`scenario.course`) is closed loop on the sim's ground truth
+//! (`/rpl/sim/ground_truth`, Control QoS): at each ground truth whose time reaches the next
+//! multiple of `period` it publishes the course's locomotion command stamped with that time
+//! (never ahead: it depends on the state), and it publishes the course's state and verdict on
+//! `/rpl/scenario/status` (rpl_msgs/TaskStatus, Latched) when it changes and every second of
+//! sim time; its final heartbeat's message is the verdict.
 
 use std::time::{Duration, Instant};
 
@@ -10,11 +17,16 @@ use anyhow::bail;
 use clap::Parser;
 use rpl_msgs::{
     builtin_interfaces::Time,
+    nav_msgs::Odometry,
     rosgraph_msgs::Clock,
-    rpl_msgs::{LocomotionCommand, UpperBodyCommand},
+    rpl_msgs::{LocomotionCommand, TaskStatus, UpperBodyCommand},
+    std_msgs::Header,
 };
 use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Wake};
-use rpl_scenario::{Scenario, ScenarioFile};
+use rpl_scenario::{
+    Scenario, ScenarioFile,
+    course::{Course, CourseRun, PelvisPose, Verdict},
+};
 
 #[derive(Parser)]
 #[command(name = "rpl-scenario", version, about = "publish a scripted scenario of commands")]
@@ -62,6 +74,9 @@ fn main() -> anyhow::Result<()> {
         loco: node.publisher(&args.locomotion_topic, Qos::Command)?,
         upper: node.publisher(&args.upper_body_topic, Qos::Command)?,
     };
+    if let Some(course) = s.course.clone() {
+        return run_course(&mut node, &mut out, &s, course);
+    }
     let mut clock_sub = node.subscription::<Clock>("/clock", Qos::Control)?;
     let mut waiter = node.waiter()?;
     waiter.register(&mut clock_sub)?;
@@ -117,5 +132,108 @@ fn main() -> anyhow::Result<()> {
     let failed = out.loco.failed() + out.upper.failed();
     node.final_heartbeat("stopped", &[("commands_sent", out.loco.sent()), ("failed", failed)]);
     tracing::info!(sent = out.loco.sent(), "scenario stopped");
+    Ok(())
+}
+
+/// The course's state as a message.
+fn status(name: &str, run: &CourseRun, t: f64) -> TaskStatus {
+    let (state, reason) = match run.verdict() {
+        Verdict::Running => (TaskStatus::STATE_RUNNING, String::new()),
+        Verdict::Pass(r) => (TaskStatus::STATE_PASS, r.clone()),
+        Verdict::Fail(r) => (TaskStatus::STATE_FAIL, r.clone()),
+    };
+    TaskStatus {
+        header: Header::new(Time::from_secs_f64(t), ""),
+        task: name.to_string(),
+        state,
+        phase: run.phase().to_string(),
+        reason,
+        progress: run.progress(),
+        elapsed: t,
+    }
+}
+
+/// Steers a course from the sim's ground truth until shutdown.
+fn run_course(
+    node: &mut RplNode,
+    out: &mut Out,
+    s: &Scenario,
+    course: Course,
+) -> anyhow::Result<()> {
+    let mut truth = node.subscription::<Odometry>("/rpl/sim/ground_truth", Qos::Control)?;
+    let mut status_pub = node.publisher::<TaskStatus>("/rpl/scenario/status", Qos::Latched)?;
+    let mut waiter = node.waiter()?;
+    waiter.register(&mut truth)?;
+    let mut run = CourseRun::new(course)?;
+    let mut next_command = 0.0;
+    let mut next_status = 0.0;
+    let mut last = status(&s.name, &run, 0.0);
+    if let Err(e) = status_pub.publish(last.clone()) {
+        tracing::warn!(error = %e, "course status not sent");
+    }
+    tracing::info!(scenario = %s.name, limit = s.duration(), "course running");
+    loop {
+        let counters = [
+            ("commands_sent", out.loco.sent()),
+            ("failed", out.loco.failed() + status_pub.failed()),
+            ("verdict", u64::from(last.state)),
+        ];
+        if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {
+            break;
+        }
+        while let Some((o, _)) = truth.take() {
+            let t = o.header.stamp.as_secs_f64();
+            let q = &o.pose.pose.orientation;
+            let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+            let p = &o.pose.pose.position;
+            let c = run.on_pose(t, PelvisPose { position: [p.x, p.y, p.z], yaw });
+            if t + 1e-9 >= next_command {
+                // Stamped with the period boundary this state reached, so the policy applies it
+                // on the state of that time.
+                let k = ((t + 1e-9) / s.period).floor();
+                let stamp = k * s.period;
+                next_command = stamp + s.period;
+                let (mut l, _) = s.at(stamp);
+                l.header.stamp = Time::from_secs_f64(stamp);
+                l.mode = if c.walk {
+                    LocomotionCommand::MODE_WALK
+                } else {
+                    LocomotionCommand::MODE_STANCE
+                };
+                (l.vx, l.vy, l.yaw_rate) = (c.vx, 0.0, c.yaw_rate);
+                if let Err(e) = out.loco.publish(l) {
+                    tracing::warn!(error = %e, "locomotion command not sent");
+                }
+            }
+            let now = status(&s.name, &run, t);
+            let changed = (now.state, &now.phase) != (last.state, &last.phase);
+            if changed || t >= next_status {
+                next_status = t + 1.0;
+                if changed {
+                    tracing::info!(phase = %now.phase, state = now.state, reason = %now.reason, t, "course");
+                }
+                if let Err(e) = status_pub.publish(now.clone()) {
+                    tracing::warn!(error = %e, "course status not sent");
+                }
+                last = now;
+            }
+        }
+    }
+    let verdict = match run.verdict() {
+        Verdict::Running => {
+            format!("course not finished: {} at pelvis x {:.2}", run.phase(), run.progress())
+        }
+        Verdict::Pass(r) => format!("PASS: {r}"),
+        Verdict::Fail(r) => format!("FAIL: {r}"),
+    };
+    node.final_heartbeat(
+        &verdict,
+        &[
+            ("commands_sent", out.loco.sent()),
+            ("failed", out.loco.failed() + status_pub.failed()),
+            ("verdict", u64::from(last.state)),
+        ],
+    );
+    tracing::info!(%verdict, "scenario stopped");
     Ok(())
 }
