@@ -51,6 +51,12 @@ sim:
       right_knee_joint: 0.3
       right_ankle_pitch_joint: -0.2
   # terrain: {family: stairs_up, level: 0.5, seed: 1}   # absent = the scene's flat floor
+  # (family rpl_course is RPL's released sim-to-sim course, which stands on this floor).
+  # Optional, all off here (config/sim/rpl_course.yaml sets them):
+  # terrain_contact: {margin: 0.01, solimp: [0.99, 0.99, 0.01], solref: [0.005, 1.0]}
+  # body_inertial:   # replaces a body's <inertial>, by body name
+  #   left_rubber_hand: {mass: 2.5, pos: [0.0, 0.0, 0.0], diaginertia: [1.0e-4, 1.0e-4, 1.0e-4]}
+  # height_scan: {enabled: true, topic: /rpl/sim/height_scan, every: 4}   # rpl_msgs/HeightScan
   randomization:
     enabled: false
   lockstep:
@@ -62,6 +68,9 @@ sim:
 # config/launch/falcon_sim_depth.yaml turns them on.
 depth:
   enabled: false
+  # A camera's orientation is yaw_deg + pitch_deg, or quat_mujoco: [w, x, y, z] (an MJCF
+  # <camera> quat: looking along its -z, +y up); the field of view hfov_deg + vfov_deg, or
+  # fovy_deg alone (square pixels, as MuJoCo's fovy).
   cameras:   # mounts on the torso link (x forward, y left, z up), looking 40 deg down
     - {name: front, body: torso_link, position: [0.09, 0.0, 0.36], yaw_deg: 0.0, pitch_deg: 40.0}
     - {name: rear, body: torso_link, position: [-0.09, 0.0, 0.36], yaw_deg: 180.0, pitch_deg: 40.0}

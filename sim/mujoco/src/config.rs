@@ -163,6 +163,114 @@ impl Default for Topics {
     }
 }
 
+/// A body's inertial properties, replacing what the model gives it, as an MJCF `<inertial
+/// pos=".." mass=".." diaginertia=".."/>` element in that body would (principal axes along the
+/// body's own axes). Applied to the model before it is compiled, so everything MuJoCo derives
+/// from masses follows.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyInertial {
+    /// Mass (kg).
+    pub mass: f64,
+    /// Centre of mass in the body frame (m).
+    #[serde(default)]
+    pub pos: [f64; 3],
+    /// Principal moments of inertia about the centre of mass, along the body's axes (kg m^2).
+    pub diaginertia: [f64; 3],
+}
+
+/// Contact parameters of the terrain's geoms (MuJoCo's geom attributes; absent = MuJoCo's
+/// defaults). RPL's released course scene gives every terrain box `margin="0.01"
+/// solimp="0.99 0.99 0.01" solref="0.005 1"`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainContact {
+    /// Distance (m) at which contacts become active.
+    #[serde(default)]
+    pub margin: Option<f64>,
+    /// The first three of MuJoCo's `solimp` (d0, dwidth, width); midpoint and power keep
+    /// MuJoCo's defaults (0.5, 2), as an MJCF `solimp` with three numbers does.
+    #[serde(default)]
+    pub solimp: Option<[f64; 3]>,
+    /// MuJoCo's `solref` (time constant s, damping ratio).
+    #[serde(default)]
+    pub solref: Option<[f64; 2]>,
+}
+
+/// Evenly spaced values from `start` to `stop`, both included (numpy's `linspace`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Linspace {
+    /// First value.
+    pub start: f64,
+    /// Last value (the only one when `num` is 1 is `start`).
+    pub stop: f64,
+    /// How many.
+    pub num: usize,
+}
+
+impl Linspace {
+    /// Value `i` (as numpy computes it: `start + i * step`, the last one exactly `stop`).
+    pub fn value(&self, i: usize) -> f64 {
+        if self.num > 1 && i + 1 == self.num {
+            return self.stop;
+        }
+        let step =
+            if self.num > 1 { (self.stop - self.start) / (self.num - 1) as f64 } else { 0.0 };
+        self.start + i as f64 * step
+    }
+}
+
+/// Most points a height scan may have.
+pub const MAX_SCAN_POINTS: usize = 65_536;
+
+/// The privileged height scan (RPL's teachers' height map): a grid of points in the pelvis
+/// yaw frame, each the pelvis height above the terrain under it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeightScanConfig {
+    /// Compute and publish it at all.
+    #[serde(default)]
+    pub enabled: bool,
+    /// Topic (rpl_msgs/HeightScan).
+    #[serde(default = "t_height_scan")]
+    pub topic: String,
+    /// Every this many physics steps, from tick 0 (RPL's released sim: every 4, 50 Hz).
+    #[serde(default = "default_every")]
+    pub every: u32,
+    /// Point offsets along the pelvis yaw frame's x (m), rear to front (RPL: -0.8..0.8, 16).
+    #[serde(default = "default_scan_x")]
+    pub x: Linspace,
+    /// Point offsets along y (m), right to left (RPL: -0.5..0.5, 10).
+    #[serde(default = "default_scan_y")]
+    pub y: Linspace,
+}
+
+fn t_height_scan() -> String {
+    "/rpl/sim/height_scan".into()
+}
+fn default_every() -> u32 {
+    4
+}
+fn default_scan_x() -> Linspace {
+    Linspace { start: -0.8, stop: 0.8, num: 16 }
+}
+fn default_scan_y() -> Linspace {
+    Linspace { start: -0.5, stop: 0.5, num: 10 }
+}
+
+impl Default for HeightScanConfig {
+    fn default() -> Self {
+        HeightScanConfig {
+            enabled: false,
+            topic: t_height_scan(),
+            every: default_every(),
+            x: default_scan_x(),
+            y: default_scan_y(),
+        }
+    }
+}
+
 /// Everything the sim needs to build its world and run.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -189,9 +297,21 @@ pub struct SimConfig {
     /// Terrain; absent = the scene's own floor.
     #[serde(default)]
     pub terrain: Option<TerrainSpec>,
-    /// Name of the scene's floor geom, disabled when a terrain replaces it.
+    /// Name of the scene's floor geom: disabled when a terrain replaces it; kept (and checked
+    /// to be a plane at the terrain's floor height) under a terrain that stands on it
+    /// (`rpl_course`).
     #[serde(default = "default_floor")]
     pub floor_geom: String,
+    /// Contact parameters of the terrain's geoms (absent: MuJoCo's defaults).
+    #[serde(default)]
+    pub terrain_contact: Option<TerrainContact>,
+    /// Inertial properties replacing the model's, by body name (e.g. RPL's 2.5 kg rubber
+    /// hands); applied before the model is compiled.
+    #[serde(default)]
+    pub body_inertial: BTreeMap<String, BodyInertial>,
+    /// The privileged height scan (off by default).
+    #[serde(default)]
+    pub height_scan: HeightScanConfig,
     /// Domain randomization.
     #[serde(default)]
     pub randomization: RandomizationConfig,
@@ -289,6 +409,101 @@ impl Validate for SimConfig {
         }
         if r.control_delay.is_some_and(|[lo, _]| lo < 0.0) {
             return Err(KeyError::new("randomization.control_delay", "must not be negative"));
+        }
+        if let Some(c) = &self.terrain_contact {
+            c.validate().map_err(|e| e.under("terrain_contact"))?;
+        }
+        for (name, b) in &self.body_inertial {
+            b.validate().map_err(|e| e.under(&format!("body_inertial.{name}")))?;
+        }
+        self.height_scan.validate().map_err(|e| e.under("height_scan"))?;
+        Ok(())
+    }
+}
+
+fn finite(key: &str, v: &[f64]) -> Result<(), KeyError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(KeyError::new(key, format!("must be finite, got {v:?}")))
+    }
+}
+
+impl Validate for BodyInertial {
+    fn validate(&self) -> Result<(), KeyError> {
+        positive("mass", self.mass)?;
+        finite("pos", &self.pos)?;
+        let d = self.diaginertia;
+        if !d.iter().all(|v| v.is_finite() && *v > 0.0) {
+            return Err(KeyError::new(
+                "diaginertia",
+                format!("must be three values > 0, got {d:?}"),
+            ));
+        }
+        // MuJoCo's check: principal moments of a real body satisfy the triangle inequality.
+        if d[0] + d[1] < d[2] || d[1] + d[2] < d[0] || d[0] + d[2] < d[1] {
+            return Err(KeyError::new(
+                "diaginertia",
+                format!("must satisfy the triangle inequality (a + b >= c), got {d:?}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for TerrainContact {
+    fn validate(&self) -> Result<(), KeyError> {
+        if let Some(m) = self.margin
+            && !(m.is_finite() && m >= 0.0)
+        {
+            return Err(KeyError::new("margin", format!("must be >= 0 m, got {m}")));
+        }
+        if let Some(s) = self.solimp
+            && !(s[0] > 0.0
+                && s[0] < 1.0
+                && s[1] > 0.0
+                && s[1] < 1.0
+                && s[2].is_finite()
+                && s[2] > 0.0)
+        {
+            return Err(KeyError::new(
+                "solimp",
+                format!(
+                    "must be [d0, dwidth, width] with d0, dwidth in (0, 1) and width > 0, got {s:?}"
+                ),
+            ));
+        }
+        if let Some(s) = self.solref
+            && !(s.iter().all(|v| v.is_finite() && *v > 0.0))
+        {
+            return Err(KeyError::new(
+                "solref",
+                format!("must be [time constant, damping ratio], both > 0, got {s:?}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for HeightScanConfig {
+    fn validate(&self) -> Result<(), KeyError> {
+        if self.every == 0 {
+            return Err(KeyError::new("every", "must be >= 1 physics step"));
+        }
+        if self.topic.is_empty() {
+            return Err(KeyError::new("topic", "must not be empty"));
+        }
+        for (key, l) in [("x", &self.x), ("y", &self.y)] {
+            finite(key, &[l.start, l.stop])?;
+            if l.num == 0 {
+                return Err(KeyError::new(format!("{key}.num"), "must be >= 1"));
+            }
+        }
+        if self.x.num.saturating_mul(self.y.num) > MAX_SCAN_POINTS {
+            return Err(KeyError::new(
+                "x.num",
+                format!("x.num * y.num must be at most {MAX_SCAN_POINTS}"),
+            ));
         }
         Ok(())
     }

@@ -25,7 +25,8 @@ use serde::Deserialize;
 
 use crate::{SimError, World, bodies};
 
-/// One camera on the robot.
+/// One camera on the robot. Its orientation is either `yaw_deg` and `pitch_deg`, or
+/// `quat_mujoco`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimCamera {
@@ -36,9 +37,90 @@ pub struct SimCamera {
     /// Position in the body frame (m).
     pub position: [f64; 3],
     /// Yaw and pitch-down of its view in the body frame (deg): 0, 40 looks forward, 40 deg down.
-    pub yaw_deg: f64,
+    #[serde(default)]
+    pub yaw_deg: Option<f64>,
     /// Pitch down (deg).
-    pub pitch_deg: f64,
+    #[serde(default)]
+    pub pitch_deg: Option<f64>,
+    /// The orientation in the body frame as an MJCF `<camera>`'s `quat` (w, x, y, z; normalized
+    /// as MuJoCo does): a MuJoCo camera looks along its -z with +y up in the image and +x to the
+    /// right. Instead of `yaw_deg` and `pitch_deg`.
+    #[serde(default)]
+    pub quat_mujoco: Option<[f64; 4]>,
+}
+
+/// MuJoCo's camera frame (x right, y up, looking along -z) to the optical frame (x right,
+/// y down, z forward): a half turn about x.
+fn mujoco_to_optical() -> UnitQuaternion<f64> {
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(0.0, 1.0, 0.0, 0.0))
+}
+
+/// How a camera is turned in its body's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Orientation {
+    /// Yaw and pitch down (rad).
+    YawPitch(f64, f64),
+    /// A MuJoCo camera's orientation.
+    Mujoco(UnitQuaternion<f64>),
+}
+
+impl SimCamera {
+    fn orientation(&self) -> Result<Orientation, KeyError> {
+        match (self.yaw_deg, self.pitch_deg, self.quat_mujoco) {
+            (Some(yaw), Some(pitch), None) => {
+                if !(yaw.is_finite() && pitch.is_finite()) {
+                    return Err(KeyError::new("yaw_deg", "yaw_deg and pitch_deg must be finite"));
+                }
+                Ok(Orientation::YawPitch(yaw.to_radians(), pitch.to_radians()))
+            }
+            (None, None, Some(q)) => {
+                let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if !(n.is_finite() && n > 1e-9) {
+                    return Err(KeyError::new(
+                        "quat_mujoco",
+                        format!("must be a non-zero quaternion (w, x, y, z), got {q:?}"),
+                    ));
+                }
+                let [w, x, y, z] = q.map(|v| v / n);
+                let q = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(w, x, y, z));
+                Ok(Orientation::Mujoco(q))
+            }
+            (_, _, Some(_)) => Err(KeyError::new(
+                "quat_mujoco",
+                "give either quat_mujoco or yaw_deg and pitch_deg, not both",
+            )),
+            (None, _, None) => {
+                Err(KeyError::new("yaw_deg", "missing: give yaw_deg and pitch_deg, or quat_mujoco"))
+            }
+            (Some(_), None, None) => Err(KeyError::new(
+                "pitch_deg",
+                "missing: give yaw_deg and pitch_deg, or quat_mujoco",
+            )),
+        }
+    }
+}
+
+impl Orientation {
+    /// The camera's body-like frame (x forward, z up) in the mount body's frame.
+    fn body_like(&self) -> UnitQuaternion<f64> {
+        match *self {
+            Orientation::YawPitch(yaw, pitch) => UnitQuaternion::from_euler_angles(0.0, pitch, yaw),
+            Orientation::Mujoco(q) => {
+                q * mujoco_to_optical()
+                    * UnitQuaternion::from_rotation_matrix(&optical_to_body()).inverse()
+            }
+        }
+    }
+
+    /// The optical frame (x right, y down, z forward) in the mount body's frame.
+    fn optical(&self) -> UnitQuaternion<f64> {
+        match *self {
+            Orientation::YawPitch(..) => {
+                self.body_like() * UnitQuaternion::from_rotation_matrix(&optical_to_body())
+            }
+            Orientation::Mujoco(q) => q * mujoco_to_optical(),
+        }
+    }
 }
 
 /// Most cameras a sim renders (the views of a frame live on the stack).
@@ -60,10 +142,16 @@ pub struct DepthSimConfig {
     pub width: usize,
     /// Rows.
     pub height: usize,
-    /// Horizontal field of view (deg).
-    pub hfov_deg: f64,
-    /// Vertical field of view (deg).
-    pub vfov_deg: f64,
+    /// Horizontal field of view (deg), with `vfov_deg`.
+    #[serde(default)]
+    pub hfov_deg: Option<f64>,
+    /// Vertical field of view (deg), with `hfov_deg`.
+    #[serde(default)]
+    pub vfov_deg: Option<f64>,
+    /// Vertical field of view (deg) with square pixels (MuJoCo's camera `fovy`): the
+    /// horizontal one follows from the aspect ratio. Instead of `hfov_deg` and `vfov_deg`.
+    #[serde(default)]
+    pub fovy_deg: Option<f64>,
     /// Far plane of the ray caster (m).
     pub far: f64,
     /// MJCF geom group of the visual meshes.
@@ -126,7 +214,10 @@ impl Validate for DepthSimConfig {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
             return Err(KeyError::new("rate_hz", "must be > 0"));
         }
-        self.model().map_err(|e| KeyError::new("width", e.to_string()))?;
+        for (i, c) in self.cameras.iter().enumerate() {
+            c.orientation().map_err(|e| e.under(&format!("cameras[{i}]")))?;
+        }
+        self.model()?;
         self.sensor().validate().map_err(|e| KeyError::new("dropout", e.to_string()))?;
         if !(self.latency.is_finite() && self.latency >= 0.0) {
             return Err(KeyError::new("latency", "must be >= 0 s"));
@@ -139,8 +230,52 @@ impl Validate for DepthSimConfig {
 }
 
 impl DepthSimConfig {
-    fn model(&self) -> Result<CameraModel, rpl_raycast::RaycastError> {
-        CameraModel::from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg, self.far)
+    /// The camera model of the configured size and field of view, the error naming its key.
+    fn model(&self) -> Result<CameraModel, KeyError> {
+        // from_fov's keys are `size`, `hfov`, `vfov` and `far`.
+        let named = |e: rpl_raycast::RaycastError, square: bool| {
+            let key = match &e {
+                rpl_raycast::RaycastError::Camera { key: "size", .. } => "width",
+                rpl_raycast::RaycastError::Camera { key: "far", .. } => "far",
+                _ if square => "fovy_deg",
+                rpl_raycast::RaycastError::Camera { key: "hfov", .. } => "hfov_deg",
+                _ => "vfov_deg",
+            };
+            KeyError::new(key, e.to_string())
+        };
+        match (self.hfov_deg, self.vfov_deg, self.fovy_deg) {
+            (Some(h), Some(v), None) => {
+                CameraModel::from_fov(self.width, self.height, h, v, self.far)
+                    .map_err(|e| named(e, false))
+            }
+            (None, None, Some(fovy)) => {
+                if !(fovy.is_finite() && fovy > 0.0 && fovy < 180.0) {
+                    return Err(KeyError::new(
+                        "fovy_deg",
+                        format!("must be in (0, 180) degrees, got {fovy}"),
+                    ));
+                }
+                // Square pixels: f from the vertical field of view, the horizontal one from f.
+                let f = self.height as f64 / 2.0 / (fovy.to_radians() / 2.0).tan();
+                let hfov = 2.0 * (self.width as f64 / 2.0 / f).atan().to_degrees();
+                let mut m = CameraModel::from_fov(self.width, self.height, hfov, fovy, self.far)
+                    .map_err(|e| named(e, true))?;
+                m.fx = m.fy;
+                Ok(m)
+            }
+            (_, _, Some(_)) => Err(KeyError::new(
+                "fovy_deg",
+                "give either fovy_deg or hfov_deg and vfov_deg, not both",
+            )),
+            (None, _, None) => Err(KeyError::new(
+                "hfov_deg",
+                "missing: give hfov_deg and vfov_deg, or fovy_deg (square pixels)",
+            )),
+            (Some(_), None, None) => Err(KeyError::new(
+                "vfov_deg",
+                "missing: give hfov_deg and vfov_deg, or fovy_deg (square pixels)",
+            )),
+        }
     }
 
     fn sensor(&self) -> SensorModel {
@@ -256,17 +391,24 @@ impl DepthSim {
     pub fn new(cfg: &DepthSimConfig, world: &World) -> Result<DepthSim, SimError> {
         let err =
             |key: &str, message: String| SimError::Config { key: format!("depth.{key}"), message };
+        // The scene's floor, where it is ground (no terrain, or one that stands on it), as a
+        // slab 100 m across.
+        let slab = |z: f64| rpl_terrain::box_part([-50.0, -50.0, z - 1.0], [50.0, 50.0, z]);
         let terrain = match world.terrain() {
-            Some(t) => t.mesh(),
-            None => rpl_terrain::TriMesh::from_parts(&[rpl_terrain::box_part(
-                [-50.0, -50.0, -1.0],
-                [50.0, 50.0, 0.0],
-            )]),
+            Some(t) => match t.floor {
+                Some(z) => {
+                    let mut parts = t.parts.clone();
+                    parts.push(slab(z));
+                    rpl_terrain::TriMesh::from_parts(&parts)
+                }
+                None => t.mesh(),
+            },
+            None => rpl_terrain::TriMesh::from_parts(&[slab(0.0)]),
         };
         let (meshes, body_ids) = bodies::visual_meshes(world, cfg.visual_group)?;
         let scene =
             Scene::new(&terrain, &meshes).map_err(|e| err("visual_group", e.to_string()))?;
-        let base = cfg.model().map_err(|e| err("width", e.to_string()))?;
+        let base = cfg.model().map_err(|e| err(&e.key, e.message))?;
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let random = CameraRandomization::default();
         let mut mounts = Vec::new();
@@ -278,25 +420,16 @@ impl DepthSim {
                     format!("no body `{}` with visual meshes", c.body),
                 )
             })?;
-            let r = UnitQuaternion::from_euler_angles(
-                0.0,
-                c.pitch_deg.to_radians(),
-                c.yaw_deg.to_radians(),
-            ) * UnitQuaternion::from_rotation_matrix(&optical_to_body());
+            let orientation =
+                c.orientation().map_err(|e| err(&format!("cameras[{i}].{}", e.key), e.message))?;
             let p = c.position;
-            let mut mount = Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), r);
+            let mut mount =
+                Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), orientation.optical());
             let mut model = base;
             if cfg.randomize {
                 let d = random.sample(&mut rng);
                 // The offset is in the camera's body-like frame (x forward), not the optical one.
-                let body_like = Isometry3::from_parts(
-                    mount.translation,
-                    UnitQuaternion::from_euler_angles(
-                        0.0,
-                        c.pitch_deg.to_radians(),
-                        c.yaw_deg.to_radians(),
-                    ),
-                );
+                let body_like = Isometry3::from_parts(mount.translation, orientation.body_like());
                 mount = body_like
                     * d.offset
                     * Isometry3::from_parts(

@@ -8,8 +8,11 @@
 //!   kd (dq* - dq)` ([`pd::motor_torque`]) clipped to the model's limits, recomputed every step.
 //! - [`gate::CommandGate`]: only frames whose CRC verifies and whose floats are finite reach the
 //!   physics; the last good command stays in force; control delay.
-//! - [`Sim`]: world + gate + episode randomization, the pure core the node and the tests drive:
-//!   `offer(cmd)`, `advance()`, `lowstate()`.
+//! - [`Sim`]: world + gate + episode randomization (+ the height scan), the pure core the node
+//!   and the tests drive: `offer(cmd)`, `advance()`, `lowstate()`, `height_scan()`.
+//! - [`height_scan`]: RPL's teachers' privileged height scan (points in the pelvis yaw frame,
+//!   pelvis height above the ground under each, the ground found by rays straight down in
+//!   [`World::terrain_heights`]), published on `/rpl/sim/height_scan`.
 //! - The `rpl-sim` binary runs it on DDS, in lockstep (deterministic, as fast as the round trips
 //!   allow) or in real time; `rpl-sim-bench` measures it.
 //!
@@ -23,6 +26,7 @@ pub mod bodies;
 pub mod config;
 pub mod depth;
 pub mod gate;
+pub mod height_scan;
 pub mod imu;
 pub mod node;
 pub mod pd;
@@ -31,7 +35,7 @@ mod world;
 
 pub use pd::PdTarget;
 pub use sim::{Sim, SimCounts};
-pub use world::{BaseState, EpisodeSample, World};
+pub use world::{BaseState, EpisodeSample, TERRAIN_GROUP, World};
 
 /// Errors of the sim.
 #[derive(Debug, thiserror::Error)]

@@ -7,6 +7,7 @@ use crate::{
     EpisodeSample, SimError, World,
     config::SimConfig,
     gate::{CommandGate, GateCounts, Rejection},
+    height_scan::{HeightScanner, ScanFrame},
 };
 
 /// Counters a sim run reports.
@@ -26,6 +27,7 @@ pub struct Sim {
     gate: CommandGate,
     config: SimConfig,
     lowstate: LowState,
+    scanner: Option<HeightScanner>,
     episode: u64,
     total_steps: u64,
 }
@@ -34,11 +36,13 @@ impl Sim {
     /// Builds the world from `config` (the model at `model_path`) and starts episode 0.
     pub fn new(config: SimConfig, model_path: &std::path::Path) -> Result<Sim, SimError> {
         let world = World::new(&config, model_path)?;
+        let scanner = config.height_scan.enabled.then(|| HeightScanner::new(&config.height_scan));
         let mut sim = Sim {
             world,
             gate: CommandGate::new(0),
             config,
             lowstate: LowState::default(),
+            scanner,
             episode: 0,
             total_steps: 0,
         };
@@ -77,11 +81,35 @@ impl Sim {
 
     fn refresh(&mut self) {
         self.world.fill_lowstate(&mut self.lowstate, self.config.mode_machine);
+        if let Some(s) = self.scanner.as_mut() {
+            let step = self.world.steps();
+            if step == 0 {
+                s.clear();
+            }
+            if s.due(step) {
+                let base = self.world.base_state();
+                s.points(base.position, base.orientation);
+                let (points, z) = s.terrain_z_mut();
+                self.world.terrain_heights(points, z);
+                s.fill(base.position[2], self.lowstate.tick, self.world.time());
+            }
+        }
     }
 
     /// The state after the latest step (tick = steps in this episode), CRC stamped.
     pub fn lowstate(&self) -> &LowState {
         &self.lowstate
+    }
+
+    /// The height scan of the current state, if it is a scan tick (`height_scan.enabled`,
+    /// every `height_scan.every` steps from tick 0): its `tick` is [`Sim::lowstate`]'s.
+    pub fn height_scan(&self) -> Option<ScanFrame<'_>> {
+        self.scanner.as_ref()?.latest().filter(|f| f.tick == self.lowstate.tick)
+    }
+
+    /// The latest height scan, whatever tick it is from.
+    pub fn latest_height_scan(&self) -> Option<ScanFrame<'_>> {
+        self.scanner.as_ref()?.latest()
     }
 
     /// The world (ground truth, model).

@@ -1,6 +1,7 @@
-//! The MuJoCo world: model loading (scene + generated terrain), the motor map, one physics step
-//! with the motor law, the robot's state as LowState, ground truth, and per-episode domain
-//! randomization. The only module that talks to MuJoCo.
+//! The MuJoCo world: model loading (scene + generated terrain, body inertials), the motor map,
+//! one physics step with the motor law, the robot's state as LowState, ground truth, the
+//! terrain's height under points (rays straight down), and per-episode domain randomization.
+//! The only module that talks to MuJoCo.
 
 use std::path::Path;
 
@@ -12,10 +13,15 @@ use rpl_terrain::Terrain;
 
 use crate::{
     SimError,
-    config::{RandomizationConfig, SimConfig},
+    config::{BodyInertial, RandomizationConfig, SimConfig, TerrainContact},
+    height_scan::CAST_FROM_Z,
     imu,
     pd::{PdTarget, motor_torque},
 };
+
+/// The MJCF geom group of the ground: the terrain's geoms and, where it is ground, the scene's
+/// floor (RPL's released scene puts its floor and course in group 2). Height rays see only it.
+pub const TERRAIN_GROUP: i32 = 2;
 
 /// One driven joint.
 #[derive(Debug, Clone, Copy)]
@@ -116,25 +122,47 @@ impl World {
             .transpose()
             .map_err(|e| SimError::Config { key: "terrain".into(), message: e.to_string() })?;
         let mut spec = MjSpec::from_xml(model_path).map_err(|e| load_error(model_path, e))?;
+        for (name, b) in &cfg.body_inertial {
+            set_inertial(&mut spec, name, b)?;
+        }
         if let Some(t) = &terrain {
-            add_terrain(&mut spec, t)?;
+            add_terrain(&mut spec, t, cfg.terrain_contact.as_ref())?;
         }
         let mut model = spec.compile().map_err(|e| load_error(model_path, e))?;
         model.opt_mut().timestep = cfg.timestep;
-        if terrain.is_some() {
-            let floor =
-                model.name_to_id(MjtObjBase::mjOBJ_GEOM, &cfg.floor_geom).ok_or_else(|| {
-                    SimError::Config {
-                        key: "floor_geom".into(),
-                        message: format!(
-                            "no geom named `{}` to replace with the terrain",
-                            cfg.floor_geom
-                        ),
-                    }
+        let floor = model.name_to_id(MjtObjBase::mjOBJ_GEOM, &cfg.floor_geom);
+        match (&terrain, floor) {
+            // A terrain that stands on the floor: the floor must be the plane it stands on.
+            (Some(Terrain { floor: Some(z), .. }), _) => {
+                let floor = floor.ok_or_else(|| SimError::Config {
+                    key: "floor_geom".into(),
+                    message: format!(
+                        "no geom named `{}`: the terrain stands on the scene's floor",
+                        cfg.floor_geom
+                    ),
                 })?;
-            model.geom_contype_mut()[floor] = 0;
-            model.geom_conaffinity_mut()[floor] = 0;
-            model.geom_rgba_mut()[floor][3] = 0.0;
+                check_floor(&model, floor, *z).map_err(|message| SimError::Config {
+                    key: "floor_geom".into(),
+                    message: format!("`{}` {message}", cfg.floor_geom),
+                })?;
+                model.geom_group_mut()[floor] = TERRAIN_GROUP;
+            }
+            // A terrain that replaces the floor.
+            (Some(_), floor) => {
+                let floor = floor.ok_or_else(|| SimError::Config {
+                    key: "floor_geom".into(),
+                    message: format!(
+                        "no geom named `{}` to replace with the terrain",
+                        cfg.floor_geom
+                    ),
+                })?;
+                model.geom_contype_mut()[floor] = 0;
+                model.geom_conaffinity_mut()[floor] = 0;
+                model.geom_rgba_mut()[floor][3] = 0.0;
+            }
+            // The scene's own floor is the ground (its group only matters to height rays).
+            (None, Some(floor)) => model.geom_group_mut()[floor] = TERRAIN_GROUP,
+            (None, None) => {}
         }
 
         let joint = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_JOINT, name);
@@ -448,6 +476,26 @@ impl World {
     pub(crate) fn data_xquat(&self) -> &[[f64; 4]] {
         self.data.xquat()
     }
+
+    /// The height of the ground under each world (x, y) of `points` into `out` (same length):
+    /// the first surface a ray cast straight down from z = [`CAST_FROM_Z`] meets among the
+    /// geoms of [`TERRAIN_GROUP`] (the terrain's parts and, where it is ground, the scene's
+    /// floor; never the robot), as RPL's released sim casts `mj_ray` against its course;
+    /// `-inf` where it meets none. Allocates nothing.
+    pub fn terrain_heights(&mut self, points: &[[f64; 2]], out: &mut [f64]) {
+        let mut groups = [0u8; 6];
+        groups[TERRAIN_GROUP as usize] = 1;
+        let down = [0.0, 0.0, -1.0];
+        for (p, z) in points.iter().zip(out.iter_mut()) {
+            let from = [p[0], p[1], CAST_FROM_Z];
+            // Static geoms included (flg_static): the ground is all on the world body.
+            let (geom, dist) = self.data.ray(&from, &down, Some(&groups), true, None, None);
+            *z = match geom {
+                Some(_) if dist >= 0.0 => CAST_FROM_Z - dist,
+                _ => f64::NEG_INFINITY,
+            };
+        }
+    }
 }
 
 /// Pelvis pose and velocity.
@@ -492,8 +540,13 @@ fn apply_sample(m: &mut MjModel, s: &EpisodeSample, base: usize) {
     }
 }
 
-/// Adds each convex part of `t` as a mesh geom of the world body.
-fn add_terrain(spec: &mut MjSpec, t: &Terrain) -> Result<(), SimError> {
+/// Adds each convex part of `t` as a mesh geom of the world body, in [`TERRAIN_GROUP`], with
+/// the `contact` parameters if given.
+fn add_terrain(
+    spec: &mut MjSpec,
+    t: &Terrain,
+    contact: Option<&TerrainContact>,
+) -> Result<(), SimError> {
     for (i, part) in t.parts.iter().enumerate() {
         let name = format!("rpl_terrain_{i}");
         let verts: Vec<f32> = part.vertices.iter().flat_map(|v| v.map(|x| x as f32)).collect();
@@ -502,11 +555,66 @@ fn add_terrain(spec: &mut MjSpec, t: &Terrain) -> Result<(), SimError> {
         mesh.set_name(&name).map_err(|e| SimError::Terrain(format!("{name}: {e}")))?;
         mesh.set_uservert(&verts);
         mesh.set_userface(&faces);
-        spec.world_body_mut()
+        let geom = spec
+            .world_body_mut()
             .add_geom()
             .with_type(MjtGeomBase::mjGEOM_MESH)
             .with_meshname(&name)
+            .with_group(TERRAIN_GROUP)
             .with_rgba([0.55, 0.5, 0.45, 1.0]);
+        if let Some(c) = contact {
+            if let Some(m) = c.margin {
+                geom.set_margin(m);
+            }
+            if let Some(s) = c.solimp {
+                geom.solimp_mut()[..3].copy_from_slice(&s);
+            }
+            if let Some(s) = c.solref {
+                geom.solref_mut().copy_from_slice(&s);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Replaces body `name`'s inertial properties in `spec` (as an explicit `<inertial>` would).
+fn set_inertial(spec: &mut MjSpec, name: &str, b: &BodyInertial) -> Result<(), SimError> {
+    let key = format!("body_inertial.{name}");
+    let err = |message: String| SimError::Config { key: key.clone(), message };
+    if name.contains('\0') || name == "world" {
+        return Err(err(format!("`{name}` cannot carry an inertial")));
+    }
+    let body =
+        spec.body_mut(name).ok_or_else(|| err(format!("no body named `{name}` in the model")))?;
+    body.set_mass(b.mass);
+    *body.ipos_mut() = b.pos;
+    *body.iquat_mut() = [1.0, 0.0, 0.0, 0.0];
+    body.ialt_mut().switch_quat();
+    *body.inertia_mut() = b.diaginertia;
+    // NaN marks the full inertia matrix as unset (the diagonal one is used).
+    body.fullinertia_mut()[0] = f64::NAN;
+    body.set_explicitinertial(true);
+    Ok(())
+}
+
+/// Whether geom `g` is a plane facing up at height `z` (what a terrain standing on the floor
+/// needs): `Err` says how it is not.
+fn check_floor(m: &MjModel, g: usize, z: f64) -> Result<(), String> {
+    if m.geom_type()[g] != MjtGeomBase::mjGEOM_PLANE {
+        return Err("is not a plane".into());
+    }
+    if m.geom_bodyid()[g] != 0 {
+        return Err("is not on the world body".into());
+    }
+    let [_, x, y, _] = m.geom_quat()[g];
+    // The plane's normal (its z axis) in the world: R(q) e_z, whose z is 1 - 2 (x^2 + y^2).
+    let normal_z = 1.0 - 2.0 * (x * x + y * y);
+    if (normal_z - 1.0).abs() > 1e-9 {
+        return Err("does not face straight up".into());
+    }
+    let at = m.geom_pos()[g][2];
+    if (at - z).abs() > 1e-9 {
+        return Err(format!("is at z = {at}, the terrain stands on z = {z}"));
     }
     Ok(())
 }

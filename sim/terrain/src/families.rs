@@ -4,7 +4,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-use crate::{ConvexPart, Terrain, TerrainError, box_part, cylinder_part, prism_part};
+use crate::{
+    ConvexPart, Terrain, TerrainError, box_part, cylinder_part, oriented_box_part, prism_part,
+};
 
 /// Which terrain to build.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -26,11 +28,20 @@ pub enum Family {
     /// The fixed sim-to-sim course along +x: 25 deg slope up, 1.2 m-wide stairs down (0.20 m
     /// risers, 0.25 m treads), 0.25 m stepping stones with 0.60 m gaps.
     Course,
+    /// RPL's released MuJoCo sim-to-sim course (`rpl_sim2sim`'s
+    /// `scene_g1_29dof_terrains_freebase_real.xml`), box for box in that scene's world
+    /// coordinates: four 0.15 m stairs up to a platform at 0.75 m, two columns of four 0.25 m
+    /// stepping stones standing on the floor, three platforms and a 20 deg slope (see
+    /// [`RPL_COURSE`]). Unlike the other families it stands on the floor at z = 0
+    /// ([`Terrain::floor`]): the gaps between its stones fall to the floor. The robot starts at
+    /// (0, -2) on the floor facing +x, toward the stairs. `level`, `seed`, `size` and `platform`
+    /// do not change it.
+    RplCourse,
 }
 
 impl Family {
     /// Every family (a new one fails to compile until it is added: see `_every_family`).
-    pub const ALL: [Family; 7] = [
+    pub const ALL: [Family; 8] = [
         Family::Flat,
         Family::SlopeUp,
         Family::SlopeDown,
@@ -38,6 +49,7 @@ impl Family {
         Family::StairsDown,
         Family::SteppingStones,
         Family::Course,
+        Family::RplCourse,
     ];
 }
 
@@ -52,6 +64,7 @@ const fn _every_family(f: Family) -> usize {
         Family::StairsDown => 4,
         Family::SteppingStones => 5,
         Family::Course => 6,
+        Family::RplCourse => 7,
     }
 }
 
@@ -63,7 +76,7 @@ pub struct TerrainSpec {
     /// The family.
     #[serde(default)]
     pub family: Family,
-    /// Difficulty in [0, 1] (ignored by `flat` and `course`).
+    /// Difficulty in [0, 1] (ignored by `flat`, `course` and `rpl_course`).
     #[serde(default)]
     pub level: f64,
     /// Seed for the random parameters (treads, stone heights).
@@ -137,8 +150,13 @@ impl TerrainSpec {
             Family::StairsDown => self.stairs(false, &mut rng),
             Family::SteppingStones => self.stones(&mut rng),
             Family::Course => (course(), 0.0),
+            Family::RplCourse => (rpl_course(), 0.0),
         };
-        Ok(Terrain { parts, spawn: [0.0, 0.0, spawn_z], spawn_yaw: 0.0, spec: self.clone() })
+        let (spawn, floor) = match self.family {
+            Family::RplCourse => (RPL_COURSE_SPAWN, Some(0.0)),
+            _ => ([0.0, 0.0, spawn_z], None),
+        };
+        Ok(Terrain { parts, spawn, spawn_yaw: 0.0, floor, spec: self.clone() })
     }
 
     fn check(&self) -> Result<(), TerrainError> {
@@ -337,6 +355,70 @@ fn course() -> Vec<ConvexPart> {
     parts
 }
 
+/// One box of [`RPL_COURSE`], as the released scene gives it: centre, half-sizes and
+/// orientation (MuJoCo's `pos`, `size` and `quat`, w x y z; normalized when built, as MuJoCo
+/// does).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CourseBox {
+    /// What it is.
+    pub name: &'static str,
+    /// Centre (m), world frame.
+    pub centre: [f64; 3],
+    /// Half-sizes along the box's own axes (m).
+    pub half: [f64; 3],
+    /// Orientation (w, x, y, z).
+    pub quat: [f64; 4],
+}
+
+const fn course_box(name: &'static str, centre: [f64; 3], half: [f64; 3]) -> CourseBox {
+    CourseBox { name, centre, half, quat: [1.0, 0.0, 0.0, 0.0] }
+}
+
+const STEP: [f64; 3] = [0.125, 0.75, 0.075];
+const STONE: [f64; 3] = [0.125, 0.125, 0.375];
+const SLAB: [f64; 3] = [0.65, 0.65, 0.05];
+
+/// The boxes of RPL's released sim-to-sim course (`rpl_sim2sim/assets/`
+/// `scene_g1_29dof_terrains_freebase_real.xml`; the floor plane at z = 0 is
+/// [`Terrain::floor`], not a box). Stairs along y = -2 (0.15 m risers, 0.25 m treads) up to a
+/// platform at 0.75 m, two columns of stepping stones from the floor up to 0.75 m (0.25 m
+/// tops, 0.60 m centre pitch), the far-left, far-right and mid platforms (tops at 0.75 m), and
+/// the slope, rotated -20 deg about y so that it rises toward +x (top face from z 0.055 at
+/// x 1.918 to 0.739 at x 3.798).
+pub const RPL_COURSE: [CourseBox; 17] = [
+    course_box("stair 1", [1.25, -2.0, 0.075], STEP),
+    course_box("stair 2", [1.5, -2.0, 0.225], STEP),
+    course_box("stair 3", [1.75, -2.0, 0.375], STEP),
+    course_box("stair 4", [2.0, -2.0, 0.525], STEP),
+    course_box("stair-top platform", [2.5, -2.0, 0.675], [0.375, 0.75, 0.075]),
+    course_box("stone 1 right", [3.175, -2.175, 0.375], STONE),
+    course_box("stone 1 left", [3.175, -1.875, 0.375], STONE),
+    course_box("stone 2 right", [3.775, -2.175, 0.375], STONE),
+    course_box("stone 2 left", [3.775, -1.875, 0.375], STONE),
+    course_box("stone 3 right", [4.375, -2.175, 0.375], STONE),
+    course_box("stone 3 left", [4.375, -1.875, 0.375], STONE),
+    course_box("stone 4 right", [4.975, -2.175, 0.375], STONE),
+    course_box("stone 4 left", [4.975, -1.875, 0.375], STONE),
+    course_box("far-left platform", [6.0, -2.0, 0.7], SLAB),
+    course_box("far-right platform", [6.0, -3.75, 0.7], SLAB),
+    course_box("mid platform", [4.45, -3.75, 0.7], SLAB),
+    CourseBox {
+        name: "slope",
+        centre: [2.875, -3.75, 0.35],
+        half: [1.0, 0.7, 0.05],
+        quat: [0.9848, 0.0, -0.17365, 0.0],
+    },
+];
+
+/// Where the released course run starts: the pelvis over (0, -2) on the floor, facing +x
+/// toward the stairs (the run's `--spawn 0 -2 0.8`).
+pub const RPL_COURSE_SPAWN: [f64; 3] = [0.0, -2.0, 0.0];
+
+/// The parts of [`Family::RplCourse`]: each box of [`RPL_COURSE`] as a closed convex part.
+fn rpl_course() -> Vec<ConvexPart> {
+    RPL_COURSE.iter().map(|b| oriented_box_part(b.centre, b.half, b.quat)).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -475,6 +557,100 @@ mod tests {
         assert!(t.height_at(COURSE_END_X - 2.0, 0.0).expect("end start").abs() < 1e-9);
         assert!(t.height_at(COURSE_END_X - 0.1, 0.0).expect("end").abs() < 1e-9);
         assert!(t.bounds().1[0] <= COURSE_END_X + 1e-9);
+    }
+
+    /// The released scene's heights, worked out by hand from its boxes (centre z + half-height
+    /// for the level boxes; the slope's top face from its quaternion).
+    #[test]
+    fn rpl_course_has_the_released_scene_heights() {
+        let t = spec(Family::RplCourse, 0.0, 0).build().expect("build");
+        assert_eq!(t.floor, Some(0.0));
+        assert_eq!(t.spawn, [0.0, -2.0, 0.0]);
+        assert_eq!(t.parts.len(), 17);
+        let h = |x: f64, y: f64| t.height_at(x, y).expect("floor everywhere");
+        let near = |x: f64, y: f64, want: f64| {
+            let z = h(x, y);
+            assert!((z - want).abs() < 1e-9, "({x}, {y}): {z}, want {want}");
+        };
+        // The start, on the floor, and the floor far from everything.
+        near(0.0, -2.0, 0.0);
+        near(-30.0, 40.0, 0.0);
+        // Stairs 1-4: treads 0.25 m (x 1.125-1.375, ...), risers 0.15 m, y -2.75..-1.25.
+        near(1.25, -2.0, 0.15);
+        near(1.13, -2.74, 0.15);
+        near(1.5, -1.5, 0.30);
+        near(1.75, -2.5, 0.45);
+        near(2.0, -2.0, 0.60);
+        near(1.25, -1.2, 0.0); // beside the stairs
+        near(1.1, -2.0, 0.0); // before the first riser
+        // The stair-top platform, x 2.125-2.875, top 0.75.
+        near(2.5, -2.0, 0.75);
+        near(2.86, -1.26, 0.75);
+        // Stones: 0.25 m tops at 0.75 m, columns at y -2.175 and -1.875, rows 0.60 m apart.
+        for x in [3.175, 3.775, 4.375, 4.975] {
+            near(x, -2.175, 0.75);
+            near(x, -1.875, 0.75);
+            near(x + 0.12, -2.175 - 0.12, 0.75);
+            near(x, -2.025, 0.0); // the 0.05 m gap between the columns
+            near(x + 0.3, -2.175, 0.0); // the 0.35 m gap to the next row
+        }
+        near(2.95, -2.0, 0.0); // platform -> first stones (2.875 -> 3.05)
+        near(5.2, -1.875, 0.0); // last stones -> far-left platform (5.10 -> 5.35)
+        // Platforms: far-left (x 5.35-6.65, y -2.65..-1.35), far-right (y -4.40..-3.10), mid
+        // (x 3.80-5.10), tops at 0.75.
+        near(6.0, -2.0, 0.75);
+        near(5.36, -1.36, 0.75);
+        near(6.0, -3.75, 0.75);
+        near(6.64, -4.39, 0.75);
+        near(4.45, -3.75, 0.75);
+        near(6.0, -2.9, 0.0); // the 0.45 m gap between far-left and far-right
+        near(5.2, -3.75, 0.0); // the 0.25 m gap between mid and far-right
+        // The slope: its top face through the top centre c + R (0, 0, 0.05) with normal
+        // R (0, 0, 1), R a turn of -phi about y, phi = 2 atan2(0.17365, 0.9848) (20 deg).
+        let phi = 2.0 * 0.17365f64.atan2(0.9848);
+        assert!((phi.to_degrees() - 20.0).abs() < 1e-3);
+        let top = |x: f64| 0.35 + 0.05 * phi.cos() + (x - (2.875 - 0.05 * phi.sin())) * phi.tan();
+        for x in [1.95, 2.2, 2.875, 3.3, 3.79] {
+            for y in [-3.75, -3.06, -4.44] {
+                near(x, y, top(x));
+            }
+        }
+        assert!((top(2.875) - 0.4032).abs() < 1e-4);
+        // The table's ends of the top face: x 1.918 -> 3.798, z 0.055 -> 0.739.
+        let half = phi.cos();
+        let x0 = 2.875 - 0.05 * phi.sin();
+        assert!((x0 - half - 1.918).abs() < 1e-3 && (x0 + half - 3.798).abs() < 1e-3);
+        assert!((top(x0 - half) - 0.055).abs() < 1e-3 && (top(x0 + half) - 0.739).abs() < 1e-3);
+        near(2.875, -2.9, 0.0); // between the stairs row and the slope row
+        near(3.81, -3.75, 0.75); // the mid platform over the slope's top end
+    }
+
+    #[test]
+    fn rpl_course_ignores_level_and_seed() {
+        let a = spec(Family::RplCourse, 0.0, 0).build().expect("a");
+        let b = TerrainSpec { size: 20.0, platform: 2.0, ..spec(Family::RplCourse, 1.0, 99) }
+            .build()
+            .expect("b");
+        assert_eq!(
+            (&a.parts, a.spawn, a.spawn_yaw, a.floor),
+            (&b.parts, b.spawn, b.spawn_yaw, b.floor)
+        );
+        let f: Family = serde_yaml_like("rpl_course");
+        assert_eq!(f, Family::RplCourse);
+    }
+
+    /// Deserializes a family name (a unit variant) the way a YAML config spells it.
+    fn serde_yaml_like(name: &str) -> Family {
+        use serde::de::{IntoDeserializer, value::Error};
+        Family::deserialize(IntoDeserializer::<Error>::into_deserializer(name)).expect("family")
+    }
+
+    #[test]
+    fn only_rpl_course_has_a_floor() {
+        for f in Family::ALL {
+            let t = spec(f, 0.5, 1).build().expect("build");
+            assert_eq!(t.floor.is_some(), f == Family::RplCourse, "{f:?}");
+        }
     }
 
     #[test]

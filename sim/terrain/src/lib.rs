@@ -9,7 +9,9 @@
 //! Families ([`TerrainSpec`]), following the paper's "Terrain Settings": pyramid slopes up to
 //! 37 deg; pyramid stairs up and down with 0.25-0.30 m treads and 0.05-0.27 m risers; stepping
 //! stones 0.25-0.40 m across with 0.05-0.70 m gaps and up to 0.05 m height variation; difficulty
-//! levels from 0 (easiest) to 1 (hardest); and the fixed sim-to-sim course.
+//! levels from 0 (easiest) to 1 (hardest); the fixed sim-to-sim course; and RPL's released
+//! MuJoCo sim-to-sim course (`rpl_course`, [`RPL_COURSE`]), which stands on the scene's floor
+//! ([`Terrain::floor`]).
 //!
 //! What it does not do: no physics, no rendering, no I/O. Everything is seeded and deterministic.
 //!
@@ -25,8 +27,8 @@
 mod families;
 mod shapes;
 
-pub use families::{COURSE_END_X, Family, TerrainSpec};
-pub use shapes::{box_part, cylinder_part, prism_part};
+pub use families::{COURSE_END_X, CourseBox, Family, RPL_COURSE, RPL_COURSE_SPAWN, TerrainSpec};
+pub use shapes::{box_part, cylinder_part, oriented_box_part, prism_part};
 
 /// A closed convex polyhedron with outward-facing triangles (counter-clockwise seen from
 /// outside).
@@ -56,6 +58,12 @@ pub struct Terrain {
     pub spawn: [f64; 3],
     /// Initial heading (yaw, rad) the terrain is laid out for (the course runs along +x).
     pub spawn_yaw: f64,
+    /// An infinite horizontal floor at this height under the parts, which is ground too
+    /// (`rpl_course` stands on the scene's floor at z = 0); `None` when the parts are the whole
+    /// ground (every other family: the sim disables the scene's floor under them). The floor is
+    /// not among `parts` nor in [`Terrain::mesh`]: the sim keeps the scene's floor plane for
+    /// it, and a ray caster adds a large slab.
+    pub floor: Option<f64>,
     /// The spec it was generated from.
     pub spec: TerrainSpec,
 }
@@ -92,9 +100,10 @@ impl Terrain {
         TriMesh::from_parts(&self.parts)
     }
 
-    /// Height of the highest surface at (x, y), if any part covers that point.
+    /// Height of the highest surface at (x, y) (the walkable top: a part's top face, a
+    /// slope's sloping face, or the floor), if any part or the floor covers that point.
     pub fn height_at(&self, x: f64, y: f64) -> Option<f64> {
-        let mut best: Option<f64> = None;
+        let mut best: Option<f64> = self.floor;
         for p in &self.parts {
             for f in &p.faces {
                 if let Some(z) = vertical_hit(&p.vertices, f, x, y) {

@@ -1,4 +1,5 @@
-//! Convex building blocks: prisms between two convex polygons, boxes, cylinders.
+//! Convex building blocks: prisms between two convex polygons, boxes (axis-aligned or
+//! oriented), cylinders.
 
 use crate::ConvexPart;
 
@@ -33,6 +34,27 @@ pub fn box_part(min: [f64; 3], max: [f64; 3]) -> ConvexPart {
     prism_part(&rect(min[2]), &rect(max[2]))
 }
 
+/// A box with centre `centre`, half-sizes `half` along its own axes, turned by the quaternion
+/// `quat` (w, x, y, z; normalized here, as MuJoCo normalizes a geom's `quat`): MuJoCo's box geom
+/// with `pos`, `size` and `quat`.
+pub fn oriented_box_part(centre: [f64; 3], half: [f64; 3], quat: [f64; 4]) -> ConvexPart {
+    let n = quat.iter().map(|q| q * q).sum::<f64>().sqrt();
+    let [w, x, y, z] = if n > 0.0 { quat.map(|q| q / n) } else { [1.0, 0.0, 0.0, 0.0] };
+    // Rows of the rotation matrix of (w, x, y, z).
+    let r = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ];
+    let mut part = box_part(half.map(|h| -h), half);
+    for v in &mut part.vertices {
+        let p = *v;
+        // A proper rotation keeps every triangle facing out.
+        *v = std::array::from_fn(|i| centre[i] + r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2]);
+    }
+    part
+}
+
 /// A vertical cylinder (a regular `segments`-gon prism) around (x, y) from `z0` to `z1`.
 pub fn cylinder_part(x: f64, y: f64, radius: f64, z0: f64, z1: f64, segments: usize) -> ConvexPart {
     let ring = |z: f64| -> Vec<[f64; 3]> {
@@ -64,6 +86,27 @@ mod tests {
         assert!(c.is_closed() && c.is_convex(1e-12));
         let exact = std::f64::consts::PI * 0.04 * 1.5;
         assert!((c.volume() - exact).abs() / exact < 0.01);
+    }
+
+    #[test]
+    fn oriented_box_is_closed_convex_with_its_volume_and_turned_corners() {
+        // A quarter turn about z: the box's x extent becomes the y extent.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let b = oriented_box_part([1.0, 2.0, 3.0], [0.5, 0.25, 0.1], [h, 0.0, 0.0, h]);
+        assert!(b.is_closed());
+        assert!(b.is_convex(1e-12));
+        assert!((b.volume() - 8.0 * 0.5 * 0.25 * 0.1).abs() < 1e-12);
+        let (xs, ys): (Vec<f64>, Vec<f64>) = b.vertices.iter().map(|v| (v[0], v[1])).unzip();
+        let span = |v: &[f64]| {
+            v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - v.iter().copied().fold(f64::INFINITY, f64::min)
+        };
+        assert!((span(&xs) - 0.5).abs() < 1e-12 && (span(&ys) - 1.0).abs() < 1e-12);
+        // An unnormalized quaternion is normalized (MuJoCo's rule).
+        let c = oriented_box_part([1.0, 2.0, 3.0], [0.5, 0.25, 0.1], [2.0, 0.0, 0.0, 2.0]);
+        for (p, q) in b.vertices.iter().zip(&c.vertices) {
+            assert!((0..3).all(|k| (p[k] - q[k]).abs() < 1e-12));
+        }
     }
 
     #[test]

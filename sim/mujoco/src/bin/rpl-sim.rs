@@ -11,6 +11,7 @@ use rpl_msgs::{
     },
     nav_msgs::Odometry,
     rosgraph_msgs::Clock,
+    rpl_msgs::HeightScan,
     sensor_msgs::{CameraInfo, Image},
     std_msgs::Header,
     unitree_hg::{LowCmd, LowState},
@@ -30,6 +31,7 @@ struct Io {
     lowstate: Publisher<LowState>,
     clock: Publisher<Clock>,
     truth: Publisher<Odometry>,
+    height_scan: Option<Publisher<HeightScan>>,
     waiter: Waiter,
     depth: Option<DepthIo>,
 }
@@ -96,6 +98,11 @@ fn main() -> anyhow::Result<()> {
         lowstate: node.publisher(&t.lowstate, Qos::Control)?,
         clock: node.publisher(&t.clock, Qos::Control)?,
         truth: node.publisher(&t.ground_truth, Qos::Control)?,
+        height_scan: if cfg.sim.height_scan.enabled {
+            Some(node.publisher(&cfg.sim.height_scan.topic, Qos::Control)?)
+        } else {
+            None
+        },
         waiter,
         depth,
     };
@@ -105,6 +112,7 @@ fn main() -> anyhow::Result<()> {
         dt = cfg.sim.timestep,
         motors = cfg.sim.motors.len(),
         terrain = ?cfg.sim.terrain.as_ref().map(|t| t.family),
+        height_scan = cfg.sim.height_scan.enabled,
         "sim ready"
     );
     let mut stats = Stats::default();
@@ -159,8 +167,12 @@ fn drain_commands(sim: &mut Sim, io: &mut Io) -> usize {
     n
 }
 
-/// Publishes the state (and depth frames that are due); only a lost render worker is fatal.
+/// Publishes the state (the height scan of a scan tick first, so that it is there when its
+/// LowState is; depth frames that are due last); only a lost render worker is fatal.
 fn publish(sim: &Sim, io: &mut Io, stats: &mut Stats) -> anyhow::Result<()> {
+    if let (Some(p), Some(scan)) = (io.height_scan.as_mut(), sim.height_scan()) {
+        stats.publish_failures += u64::from(p.publish(scan.to_msg()).is_err());
+    }
     let stamp = Time::from_secs_f64(sim.world().time());
     let ok = [
         io.lowstate.publish(*sim.lowstate()).is_ok(),
