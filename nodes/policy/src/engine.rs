@@ -3,8 +3,11 @@
 //!
 //! - `tract` (default): tract-onnx, typed and optimized once; each step writes the inputs into
 //!   tensors it keeps and runs one kept plan state. Runs any model tract reads.
-//! - `native`: [`crate::native`], this crate's own fixed-shape executor for MLP and transformer
-//!   policies (no allocation per step, weights packed at load, bit-identical across CPUs).
+//! - `native`: [`crate::native`], this crate's own fixed-shape executor for MLP, CNN and
+//!   transformer policies (no allocation per step, weights packed at load, bit-identical across
+//!   CPUs).
+//! - `auto`: native when the model loads on it, else tract; the choice and the reason are
+//!   logged.
 
 use std::path::Path;
 
@@ -20,9 +23,12 @@ pub enum EngineKind {
     /// tract-onnx: every operator tract supports (recurrent models included).
     #[default]
     Tract,
-    /// The native executor: the operators of MLP and transformer policies, refused at load
-    /// otherwise.
+    /// The native executor: the operators of MLP, CNN and transformer policies, refused at
+    /// load otherwise.
     Native,
+    /// Native when the model loads on it, else tract (the choice and the reason are logged at
+    /// `info`). A loaded [`Engine`] reports the engine it chose.
+    Auto,
 }
 
 /// A loaded, planned ONNX model.
@@ -103,6 +109,19 @@ impl Engine {
         let backend = match kind {
             EngineKind::Tract => Backend::Tract(TractPlan::load(path, shapes)?),
             EngineKind::Native => Backend::Native(NativeEngine::load(path, shapes)?),
+            EngineKind::Auto => match NativeEngine::load(path, shapes) {
+                Ok(n) => {
+                    tracing::info!(
+                        model = %path.display(),
+                        "engine auto: native (every operator is supported)"
+                    );
+                    Backend::Native(n)
+                }
+                Err(e) => {
+                    tracing::info!(model = %path.display(), "engine auto: tract, because {e}");
+                    Backend::Tract(TractPlan::load(path, shapes)?)
+                }
+            },
         };
         Ok(Engine {
             path: path.display().to_string(),
@@ -112,7 +131,7 @@ impl Engine {
         })
     }
 
-    /// The engine running the model.
+    /// The engine running the model (never [`EngineKind::Auto`]: the one it chose).
     pub fn kind(&self) -> EngineKind {
         match self.backend {
             Backend::Tract(_) => EngineKind::Tract,

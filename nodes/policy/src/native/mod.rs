@@ -1,24 +1,34 @@
-//! The native engine: a fixed-shape executor for the ONNX operators that MLP and transformer
-//! policies are made of, planned once at load and run with no allocation.
+//! The native engine: a fixed-shape executor for the ONNX operators that MLP, CNN and
+//! transformer policies are made of, planned once at load and run with no allocation.
 //!
 //! At load the graph (parsed by tract-onnx's protobuf reader) becomes a flat list of steps over
-//! buffers sized once: reshapes become views of the same buffer, transposes and im2col become
-//! gather tables, every product with constant weights becomes one matrix product against
-//! weights packed at load, with the following bias add and activation fused in. Convolutions
-//! are im2col (a gather table) + that product + a transpose back to NCHW.
+//! buffers sized once: reshapes become views of the same buffer; slices, gathers, splits,
+//! expands, transposes and padding become copy runs or gather tables; every product with
+//! constant weights becomes one matrix product against weights packed at load, with the
+//! following bias add and activation fused in. Convolutions read their patches in place (a
+//! padded one from a zero-padded copy of its input) and are transposed back to NCHW. Shape
+//! arithmetic (`Shape`, integer `Gather`/`Concat`/`Unsqueeze`..., `ConstantOfShape`) and any
+//! operator whose inputs are all constants is computed at load. Two decompositions torch writes
+//! are recognized and run as one step each, with the same operations in the same order:
+//! LayerNorm below opset 17 (ReduceMean, Sub, Pow 2, ReduceMean, Add eps, Sqrt, Div, Mul, Add)
+//! and exact GELU (Div sqrt 2, Erf, Add 1, Mul x, Mul 0.5).
 //!
-//! Supported: Gemm (transA = 0, constant B), MatMul, Conv (2-D, group 1), Add, Sub, Mul, Div,
-//! Relu, Elu, Tanh, Sigmoid, Transpose, Concat, Reshape, Flatten, Squeeze, Unsqueeze, Identity,
-//! Constant, Softmax, LayerNormalization, ReduceMean. Anything else is refused at load with the
-//! operator and node named; such a model runs on tract (`engine: tract`, the default).
+//! Supported: [`SUPPORTED`]. Anything else is refused at load with the operator and node named;
+//! such a model runs on tract (`engine: tract`, the default, or `engine: auto`).
 //!
-//! What it does not do: no dynamic shapes, no integer or f16 tensors at run time, no recurrent
-//! operators (the unitree LSTM runs on tract).
+//! Booleans (comparisons, `Where` conditions, `Cast` to bool) live in f32 buffers as 0 and 1.
+//!
+//! What it does not do: no dynamic shapes, no integer or f16 tensors at run time (integers only
+//! as constants: shapes, indices, axes), no recurrent operators (the unitree LSTM runs on
+//! tract).
 
+mod fuse;
 mod kernels;
+mod ops;
 
 use std::{collections::HashMap, path::Path};
 
+use fuse::Item;
 use kernels::Act;
 use tract_onnx::{
     pb::{self, tensor_shape_proto::dimension, type_proto},
@@ -43,34 +53,130 @@ pub struct NativeEngine {
     step_names: Vec<(String, String)>,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum BinOp {
     Add,
     Sub,
     Mul,
     Div,
+    Pow,
+    Less,
+    Greater,
+    LessOrEqual,
+    GreaterOrEqual,
+    Equal,
 }
 
 impl BinOp {
+    fn of(op: &str) -> Option<BinOp> {
+        Some(match op {
+            "Add" => BinOp::Add,
+            "Sub" => BinOp::Sub,
+            "Mul" => BinOp::Mul,
+            "Div" => BinOp::Div,
+            "Pow" => BinOp::Pow,
+            "Less" => BinOp::Less,
+            "Greater" => BinOp::Greater,
+            "LessOrEqual" => BinOp::LessOrEqual,
+            "GreaterOrEqual" => BinOp::GreaterOrEqual,
+            "Equal" => BinOp::Equal,
+            _ => return None,
+        })
+    }
+
     #[inline(always)]
     fn apply(self, a: f32, b: f32) -> f32 {
+        let bool = |c: bool| if c { 1.0 } else { 0.0 };
         match self {
             BinOp::Add => a + b,
             BinOp::Sub => a - b,
             BinOp::Mul => a * b,
             BinOp::Div => a / b,
+            BinOp::Pow => a.powf(b),
+            BinOp::Less => bool(a < b),
+            BinOp::Greater => bool(a > b),
+            BinOp::LessOrEqual => bool(a <= b),
+            BinOp::GreaterOrEqual => bool(a >= b),
+            BinOp::Equal => bool(a == b),
         }
     }
+
+    /// On integer constants (shape arithmetic); comparisons give 0 or 1.
+    fn apply_int(self, a: i64, b: i64) -> Option<i64> {
+        Some(match self {
+            BinOp::Add => a.checked_add(b)?,
+            BinOp::Sub => a.checked_sub(b)?,
+            BinOp::Mul => a.checked_mul(b)?,
+            BinOp::Div => a.checked_div(b)?,
+            BinOp::Pow => a.checked_pow(u32::try_from(b).ok()?)?,
+            BinOp::Less => (a < b) as i64,
+            BinOp::Greater => (a > b) as i64,
+            BinOp::LessOrEqual => (a <= b) as i64,
+            BinOp::GreaterOrEqual => (a >= b) as i64,
+            BinOp::Equal => (a == b) as i64,
+        })
+    }
+
+    /// True for the comparisons (their result is a boolean).
+    fn is_comparison(self) -> bool {
+        !matches!(self, BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div | BinOp::Pow)
+    }
+}
+
+/// `out[i] = op(a[i], b[i])` with the operator matched once, so each loop vectorizes.
+fn binary_same(op: BinOp, a: &[f32], b: &[f32], out: &mut [f32]) {
+    macro_rules! each {
+        ($($v:ident),*) => {
+            match op {
+                $(BinOp::$v => {
+                    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+                        *o = BinOp::$v.apply(*x, *y);
+                    }
+                })*
+            }
+        };
+    }
+    each!(Add, Sub, Mul, Div, Pow, Less, Greater, LessOrEqual, GreaterOrEqual, Equal)
+}
+
+/// `out[i] = op(x[i], c)` (or `op(c, x[i])` when `left`).
+fn binary_scalar(op: BinOp, x: &[f32], c: f32, left: bool, out: &mut [f32]) {
+    macro_rules! each {
+        ($($v:ident),*) => {
+            match (op, left) {
+                $((BinOp::$v, false) => {
+                    for (o, x) in out.iter_mut().zip(x) {
+                        *o = BinOp::$v.apply(*x, c);
+                    }
+                }
+                (BinOp::$v, true) => {
+                    for (o, x) in out.iter_mut().zip(x) {
+                        *o = BinOp::$v.apply(c, *x);
+                    }
+                })*
+            }
+        };
+    }
+    each!(Add, Sub, Mul, Div, Pow, Less, Greater, LessOrEqual, GreaterOrEqual, Equal)
 }
 
 /// The ONNX operators the planner handles.
 pub const SUPPORTED: &[&str] = &[
     "Constant",
+    "ConstantOfShape",
     "Identity",
+    "Shape",
+    "Cast",
     "Reshape",
     "Flatten",
     "Squeeze",
     "Unsqueeze",
+    "Expand",
+    "Slice",
+    "Gather",
+    "Split",
+    "Concat",
+    "Transpose",
     "Gemm",
     "MatMul",
     "Conv",
@@ -78,12 +184,23 @@ pub const SUPPORTED: &[&str] = &[
     "Sub",
     "Mul",
     "Div",
+    "Pow",
+    "Less",
+    "Greater",
+    "LessOrEqual",
+    "GreaterOrEqual",
+    "Equal",
+    "Where",
     "Relu",
     "Elu",
     "Tanh",
     "Sigmoid",
-    "Transpose",
-    "Concat",
+    "Erf",
+    "Exp",
+    "Sqrt",
+    "Neg",
+    "Abs",
+    "Reciprocal",
     "Softmax",
     "LayerNormalization",
     "ReduceMean",
@@ -93,18 +210,19 @@ pub const SUPPORTED: &[&str] = &[
 const ZERO: u32 = u32::MAX;
 
 enum Step {
-    /// `out[m x n] = a[m x k] * w (+ bias)`, then `act`.
+    /// `out[m x n] = a[m x k] * w (+ bias)`, then `act`; `w` packed in panels of `nr` columns.
     Gemm {
         a: usize,
         m: usize,
         k: usize,
         n: usize,
+        nr: usize,
         w: Vec<f32>,
         bias: Option<Vec<f32>>,
         act: Option<Act>,
         out: usize,
     },
-    /// An unpadded convolution as a product with its patches read in place:
+    /// A convolution as a product with its patches read in place:
     /// `out[q x n] = patch(q) * w (+ bias)`, then `act` (`q` = batch x output positions).
     Conv {
         x: usize,
@@ -112,6 +230,7 @@ enum Step {
         offsets: Vec<u32>,
         w: Vec<f32>,
         n: usize,
+        nr: usize,
         bias: Option<Vec<f32>>,
         act: Option<Act>,
         out: usize,
@@ -123,13 +242,21 @@ enum Step {
         cols: usize,
         out: usize,
     },
-    /// `out[i] = x[table[i]]`.
+    /// `out[i] = x[table[i]]` ([`ZERO`] reads 0).
     Gather {
         x: usize,
         table: Vec<u32>,
         out: usize,
     },
-    /// Batched product of two run-time tensors; a stride of 0 broadcasts that side.
+    /// Runs `[src, dst, len]`: `out[dst..dst + len] = x[src..src + len]`. What no run writes
+    /// keeps the 0 it was made with (the buffer is this step's alone).
+    Copy {
+        x: usize,
+        runs: Vec<[u32; 3]>,
+        out: usize,
+    },
+    /// Batched product of two run-time tensors, `b` packed into panels of
+    /// [`kernels::NR16`] columns (by a gather step); a stride of 0 broadcasts that side.
     BatchMatMul {
         a: usize,
         b: usize,
@@ -150,6 +277,22 @@ enum Step {
         b_idx: Option<Vec<u32>>,
         out: usize,
     },
+    /// `op(x, c)`, or `op(c, x)` when `left`, with a constant scalar `c`.
+    Scalar {
+        op: BinOp,
+        x: usize,
+        c: f32,
+        left: bool,
+        out: usize,
+    },
+    /// `c != 0 ? a : b`, broadcasting through index tables.
+    Where {
+        c: usize,
+        a: usize,
+        b: usize,
+        idx: [Option<Vec<u32>>; 3],
+        out: usize,
+    },
     Unary {
         act: Act,
         x: usize,
@@ -161,11 +304,14 @@ enum Step {
         outer: usize,
         out: usize,
     },
+    /// Rows of `d` ([`kernels::layer_norm`]).
     LayerNorm {
         x: usize,
-        g: Vec<f32>,
-        b: Vec<f32>,
+        d: usize,
+        g: Option<Vec<f32>>,
+        b: Option<Vec<f32>>,
         eps: f32,
+        div: bool,
         out: usize,
     },
     Softmax {
@@ -190,8 +336,11 @@ impl Step {
             | Step::Conv { out, .. }
             | Step::Transpose2 { out, .. }
             | Step::Gather { out, .. }
+            | Step::Copy { out, .. }
             | Step::BatchMatMul { out, .. }
             | Step::Binary { out, .. }
+            | Step::Scalar { out, .. }
+            | Step::Where { out, .. }
             | Step::Unary { out, .. }
             | Step::Concat { out, .. }
             | Step::LayerNorm { out, .. }
@@ -208,8 +357,11 @@ impl Step {
             Step::Conv { act: Some(_), .. } => "Conv+act",
             Step::Transpose2 { .. } => "Transpose",
             Step::Gather { .. } => "Gather",
+            Step::Copy { .. } => "Copy",
             Step::BatchMatMul { .. } => "BatchMatMul",
             Step::Binary { .. } => "Binary",
+            Step::Scalar { .. } => "Scalar",
+            Step::Where { .. } => "Where",
             Step::Unary { .. } => "Unary",
             Step::Concat { .. } => "Concat",
             Step::LayerNorm { .. } => "LayerNorm",
@@ -221,14 +373,24 @@ impl Step {
     /// Runs the step; `out` is its output buffer, taken out of `slots` for the call.
     fn run(&self, slots: &[Vec<f32>], out: &mut [f32]) {
         match self {
-            Step::Gemm { a, m, k, n, w, bias, act, .. } => {
-                kernels::gemm(&slots[*a], *m, *k, w, *n, bias.as_deref(), out);
+            Step::Gemm { a, m, k, n, nr, w, bias, act, .. } => {
+                let (a, bias) = (&slots[*a], bias.as_deref());
+                if *nr == kernels::NR16 {
+                    kernels::gemm16(a, *m, *k, w, *n, bias, out);
+                } else {
+                    kernels::gemm(a, *m, *k, w, *n, bias, out);
+                }
                 if let Some(act) = act {
                     act.apply(out);
                 }
             }
-            Step::Conv { x, bases, offsets, w, n, bias, act, .. } => {
-                kernels::conv_gemm(&slots[*x], bases, offsets, w, *n, bias.as_deref(), out);
+            Step::Conv { x, bases, offsets, w, n, nr, bias, act, .. } => {
+                let (x, bias) = (&slots[*x], bias.as_deref());
+                if *nr == kernels::NR16 {
+                    kernels::conv_gemm16(x, bases, offsets, w, *n, bias, out);
+                } else {
+                    kernels::conv_gemm(x, bases, offsets, w, *n, bias, out);
+                }
                 if let Some(act) = act {
                     act.apply(out);
                 }
@@ -244,36 +406,27 @@ impl Step {
                     }
                 }
             }
-            Step::Gather { x, table, .. } => {
+            Step::Gather { x, table, .. } => kernels::gather(&slots[*x], table, out),
+            Step::Copy { x, runs, .. } => {
                 let x = &slots[*x];
-                for (o, &i) in out.iter_mut().zip(table) {
-                    *o = if i == ZERO { 0.0 } else { x[i as usize] };
+                for &[src, dst, len] in runs {
+                    let (s, d, l) = (src as usize, dst as usize, len as usize);
+                    out[d..d + l].copy_from_slice(&x[s..s + l]);
                 }
             }
             Step::BatchMatMul { a, b, batch, m, k, n, a_stride, b_stride, .. } => {
                 let (a, b) = (&slots[*a], &slots[*b]);
+                let packed = n.div_ceil(kernels::NR16) * kernels::NR16 * k;
                 for t in 0..*batch {
-                    let (a, b) = (&a[t * a_stride..], &b[t * b_stride..]);
-                    let c = &mut out[t * m * n..(t + 1) * m * n];
-                    c.fill(0.0);
-                    for i in 0..*m {
-                        for p in 0..*k {
-                            let x = a[i * k + p];
-                            for j in 0..*n {
-                                c[i * n + j] += x * b[p * n + j];
-                            }
-                        }
-                    }
+                    let a = &a[t * a_stride..t * a_stride + m * k];
+                    let b = &b[t * b_stride..t * b_stride + packed];
+                    kernels::gemm16(a, *m, *k, b, *n, None, &mut out[t * m * n..(t + 1) * m * n]);
                 }
             }
             Step::Binary { op, a, b, a_idx, b_idx, .. } => {
                 let (a, b) = (&slots[*a], &slots[*b]);
                 match (a_idx, b_idx) {
-                    (None, None) => {
-                        for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
-                            *o = op.apply(*x, *y);
-                        }
-                    }
+                    (None, None) => binary_same(*op, a, b, out),
                     _ => {
                         for (i, o) in out.iter_mut().enumerate() {
                             let ia = a_idx.as_ref().map_or(i, |t| t[i] as usize);
@@ -281,6 +434,14 @@ impl Step {
                             *o = op.apply(a[ia], b[ib]);
                         }
                     }
+                }
+            }
+            Step::Scalar { op, x, c, left, .. } => binary_scalar(*op, &slots[*x], *c, *left, out),
+            Step::Where { c, a, b, idx, .. } => {
+                let (c, a, b) = (&slots[*c], &slots[*a], &slots[*b]);
+                let at = |k: usize, i: usize| idx[k].as_ref().map_or(i, |t| t[i] as usize);
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = if c[at(0, i)] != 0.0 { a[at(1, i)] } else { b[at(2, i)] };
                 }
             }
             Step::Unary { act, x, .. } => {
@@ -297,8 +458,8 @@ impl Step {
                     }
                 }
             }
-            Step::LayerNorm { x, g, b, eps, .. } => {
-                kernels::layer_norm(&slots[*x], g, b, *eps, out)
+            Step::LayerNorm { x, d, g, b, eps, div, .. } => {
+                kernels::layer_norm(&slots[*x], *d, g.as_deref(), b.as_deref(), *eps, *div, out)
             }
             Step::Softmax { x, len, inner, .. } => kernels::softmax(&slots[*x], *len, *inner, out),
             Step::Reduce { x, table, scale, .. } => {
@@ -317,9 +478,10 @@ impl Step {
 enum Val {
     /// A run-time buffer.
     Slot { slot: usize, shape: Vec<usize> },
-    /// A constant f32 tensor (materialized into a buffer only when a step reads it).
+    /// A constant f32 (or boolean, as 0 and 1) tensor, materialized into a buffer only when a
+    /// step reads it.
     Const { data: Vec<f32>, shape: Vec<usize> },
-    /// A constant integer tensor (shapes, axes).
+    /// A constant integer tensor (shapes, axes, indices).
     Ints { data: Vec<i64>, shape: Vec<usize> },
 }
 
@@ -329,6 +491,19 @@ impl Val {
             Val::Slot { shape, .. } | Val::Const { shape, .. } | Val::Ints { shape, .. } => shape,
         }
     }
+
+    fn is_const(&self) -> bool {
+        !matches!(self, Val::Slot { .. })
+    }
+
+    /// The same value with another shape (same element count).
+    fn with_shape(self, shape: Vec<usize>) -> Val {
+        match self {
+            Val::Slot { slot, .. } => Val::Slot { slot, shape },
+            Val::Const { data, .. } => Val::Const { data, shape },
+            Val::Ints { data, .. } => Val::Ints { data, shape },
+        }
+    }
 }
 
 struct Planner<'a> {
@@ -336,6 +511,8 @@ struct Planner<'a> {
     opset: i64,
     model_dir: Option<String>,
     vals: HashMap<String, Val>,
+    /// Constants already copied into a buffer (by value name).
+    materialized: HashMap<String, usize>,
     slots: Vec<Vec<f32>>,
     steps: Vec<Step>,
     step_names: Vec<(String, String)>,
@@ -347,6 +524,8 @@ struct Planner<'a> {
     gemm_of: HashMap<String, usize>,
     /// Values that are exactly a Gemm's output buffer (bias fusion needs the layout).
     gemm_direct: HashMap<String, usize>,
+    /// Data-movement steps folded into a later gather (dropped at the end of planning).
+    dead: std::collections::HashSet<usize>,
 }
 
 /// A node's name, else its first output's.
@@ -430,6 +609,54 @@ fn axis_of(axis: i64, rank: usize) -> Option<usize> {
     (0..rank as i64).contains(&a).then_some(a as usize)
 }
 
+/// Step `step` (writing a buffer of `len`) as a gather table, when it only moves data.
+fn as_table(step: &Step, len: usize) -> Option<(usize, Vec<u32>)> {
+    match step {
+        Step::Gather { x, table, .. } => Some((*x, table.clone())),
+        Step::Copy { x, runs, .. } => {
+            let mut t = vec![ZERO; len];
+            for &[src, dst, l] in runs {
+                for i in 0..l {
+                    t[(dst + i) as usize] = src + i;
+                }
+            }
+            Some((*x, t))
+        }
+        Step::Transpose2 { x, rows, cols, .. } => {
+            let block = rows * cols;
+            let t = (0..len)
+                .map(|i| {
+                    let (b, j) = (i / block, i % block);
+                    let (c, r) = (j / rows, j % rows);
+                    (b * block + r * cols + c) as u32
+                })
+                .collect();
+            Some((*x, t))
+        }
+        _ => None,
+    }
+}
+
+/// The step that writes `out[i] = x[table[i]]`: copy runs when the table is made of long
+/// contiguous stretches (slices, camera selects, padding), else a gather.
+fn gather_step(x: usize, table: Vec<u32>, out: usize) -> Step {
+    let mut runs: Vec<[u32; 3]> = Vec::new();
+    for (dst, &src) in table.iter().enumerate() {
+        if src == ZERO {
+            continue;
+        }
+        match runs.last_mut() {
+            Some([s, d, l]) if *s + *l == src && *d + *l == dst as u32 => *l += 1,
+            _ => runs.push([src, dst as u32, 1]),
+        }
+    }
+    if runs.len() * 16 <= table.len() {
+        Step::Copy { x, runs, out }
+    } else {
+        Step::Gather { x, table, out }
+    }
+}
+
 impl<'a> Planner<'a> {
     fn new_slot(&mut self, len: usize) -> usize {
         self.slots.push(vec![0.0; len]);
@@ -451,18 +678,40 @@ impl<'a> Planner<'a> {
 
     /// The buffer of input `i`, materializing a constant.
     fn slot(&mut self, node: &pb::NodeProto, i: usize) -> Result<(usize, Vec<usize>), PolicyError> {
-        match self.val(node, i)?.clone() {
-            Val::Slot { slot, shape } => Ok((slot, shape)),
+        let name = node.input.get(i).cloned().unwrap_or_default();
+        self.slot_of(node, &name)
+    }
+
+    /// The buffer of value `name` (read by `node`), materializing a constant.
+    fn slot_of(
+        &mut self,
+        node: &pb::NodeProto,
+        name: &str,
+    ) -> Result<(usize, Vec<usize>), PolicyError> {
+        let v = self
+            .vals
+            .get(name)
+            .ok_or_else(|| err(self.path, node, format!("unknown value `{name}`")))?;
+        match v {
+            Val::Slot { slot, shape } => Ok((*slot, shape.clone())),
             Val::Const { data, shape } => {
+                let shape = shape.clone();
+                if let Some(&s) = self.materialized.get(name) {
+                    return Ok((s, shape));
+                }
+                let data = data.clone();
                 let s = self.new_slot(0);
                 self.slots[s] = data;
-                self.vals
-                    .insert(node.input[i].clone(), Val::Slot { slot: s, shape: shape.clone() });
+                self.materialized.insert(name.to_string(), s);
                 Ok((s, shape))
             }
-            Val::Ints { .. } => {
-                Err(err(self.path, node, format!("input {i} is an integer tensor")))
-            }
+            Val::Ints { .. } => Err(err(
+                self.path,
+                node,
+                format!(
+                    "`{name}` is an integer tensor, which the native engine only has as a constant"
+                ),
+            )),
         }
     }
 
@@ -487,11 +736,50 @@ impl<'a> Planner<'a> {
         }
     }
 
+    /// Input `i` as constant integers, or None when the input is absent.
+    fn opt_ints(&self, node: &pb::NodeProto, i: usize) -> Result<Option<Vec<i64>>, PolicyError> {
+        match node.input.get(i).filter(|n| !n.is_empty()) {
+            Some(_) => self.ints(node, i).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// `out[i] = value[table[i]]` for value `name` in buffer `slot`: when only this node reads
+    /// the value and a copy, gather or transpose made it, the two tables become one (read
+    /// from that step's source) and the step is dropped.
+    fn compose(&mut self, name: &str, slot: usize, table: Vec<u32>) -> (usize, Vec<u32>) {
+        if !self.single_use(name) {
+            return (slot, table);
+        }
+        let Some(ix) = self.steps.iter().rposition(|s| s.out() == slot) else {
+            return (slot, table);
+        };
+        let Some((src, inner)) = as_table(&self.steps[ix], self.slots[slot].len()) else {
+            return (slot, table);
+        };
+        self.dead.insert(ix);
+        let t = table.iter().map(|&i| if i == ZERO { ZERO } else { inner[i as usize] }).collect();
+        (src, t)
+    }
+
     fn push(&mut self, node: &pb::NodeProto, step: Step, shape: Vec<usize>) -> usize {
+        let name = node.output.first().cloned().unwrap_or_default();
+        self.push_as(node, &node.op_type, step, &name, shape)
+    }
+
+    /// Adds `step` (from `node`, shown as `op` in profiles) writing value `name`.
+    fn push_as(
+        &mut self,
+        node: &pb::NodeProto,
+        op: &str,
+        step: Step,
+        name: &str,
+        shape: Vec<usize>,
+    ) -> usize {
         let out = step.out();
         self.steps.push(step);
-        self.step_names.push((node_label(node), node.op_type.clone()));
-        self.vals.insert(node.output[0].clone(), Val::Slot { slot: out, shape });
+        self.step_names.push((node_label(node), op.to_string()));
+        self.vals.insert(name.to_string(), Val::Slot { slot: out, shape });
         self.steps.len() - 1
     }
 
@@ -506,10 +794,27 @@ impl<'a> Planner<'a> {
         self.uses.get(&self.root_of(name)) == Some(&1)
     }
 
+    /// Value `out` is `v`, a view of value `src` (same buffer, same element order).
+    fn view(&mut self, src: &str, out: &str, v: Val) {
+        if let Some(&g) = self.gemm_of.get(src) {
+            self.gemm_of.insert(out.to_string(), g);
+        }
+        if let Some(&g) = self.gemm_direct.get(src) {
+            self.gemm_direct.insert(out.to_string(), g);
+        }
+        // A view shares its source's buffer: its readers count as readers of the root.
+        let root = self.root_of(src);
+        let u = self.uses.get(out).copied().unwrap_or(0);
+        let r = self.uses.entry(root.clone()).or_default();
+        *r = (*r + u).saturating_sub(1);
+        self.root.insert(out.to_string(), root);
+        self.vals.insert(out.to_string(), v);
+    }
+
     fn load_tensor(&self, t: &pb::TensorProto) -> Result<Val, PolicyError> {
         let e = |m: String| PolicyError::Model(format!("{}: tensor `{}`: {m}", self.path, t.name));
-        // FLOAT, INT32, INT64, DOUBLE, FLOAT16
-        if ![1, 6, 7, 11, 10].contains(&t.data_type) {
+        // FLOAT, INT32, INT64, BOOL, FLOAT16, DOUBLE
+        if ![1, 6, 7, 9, 10, 11].contains(&t.data_type) {
             return Err(e(format!("data type {} is not supported", t.data_type)));
         }
         let resolver = tract_onnx::data_resolver::default();
@@ -524,6 +829,75 @@ impl<'a> Planner<'a> {
         } else {
             Ok(Val::Const { data: values(&tensor).map_err(|x| e(x.to_string()))?, shape })
         }
+    }
+
+    /// Plans one item: an ONNX node or a recognized decomposition.
+    fn plan_item(&mut self, item: &Item) -> Result<(), PolicyError> {
+        match item {
+            Item::Node(node) => self.plan(node),
+            Item::Gelu { first, x, out, div, add, mul } => {
+                let act = Act::Gelu { div: *div, add: *add, mul: *mul };
+                self.activation(first, "Gelu (Div, Erf, Add, Mul, Mul)", act, x, out)
+            }
+            Item::LayerNorm { first, x, g, b, eps, out } => {
+                let (xs, shape) = self.slot_of(first, x)?;
+                let d = shape.last().copied().unwrap_or(1);
+                let row = |name: &Option<String>| -> Result<Option<Vec<f32>>, PolicyError> {
+                    let Some(name) = name else { return Ok(None) };
+                    match self.vals.get(name) {
+                        Some(Val::Const { data, .. }) if data.len() == d => Ok(Some(data.clone())),
+                        Some(Val::Const { data, .. }) if data.len() == 1 => {
+                            Ok(Some(vec![data[0]; d]))
+                        }
+                        _ => Err(err(self.path, first, format!("`{name}` is not a row of {d}"))),
+                    }
+                };
+                let (g, b) = (row(g)?, row(b)?);
+                let o = self.new_slot(shape.iter().product());
+                let step = Step::LayerNorm { x: xs, d, g, b, eps: *eps, div: true, out: o };
+                let op = "LayerNorm (ReduceMean, Sub, Pow, ReduceMean, Add, Sqrt, Div, Mul, Add)";
+                self.push_as(first, op, step, out, shape);
+                Ok(())
+            }
+        }
+    }
+
+    /// `out = act(x)`: fused into the product that makes `x` when it is its only reader.
+    fn activation(
+        &mut self,
+        node: &pb::NodeProto,
+        op: &str,
+        act: Act,
+        x: &str,
+        out: &str,
+    ) -> Result<(), PolicyError> {
+        match self.vals.get(x) {
+            Some(Val::Const { data, shape }) => {
+                let (mut data, shape) = (data.clone(), shape.clone());
+                act.apply(&mut data);
+                self.vals.insert(out.to_string(), Val::Const { data, shape });
+                return Ok(());
+            }
+            Some(Val::Ints { .. }) => {
+                return Err(err(self.path, node, "an integer input is not supported"));
+            }
+            _ => {}
+        }
+        if let Some(&g) = self.gemm_of.get(x)
+            && self.single_use(x)
+            && let Step::Gemm { act: slot_act @ None, .. } | Step::Conv { act: slot_act @ None, .. } =
+                &mut self.steps[g]
+        {
+            *slot_act = Some(act);
+            if let Some(v) = self.vals.get(x).cloned() {
+                self.vals.insert(out.to_string(), v);
+            }
+            return Ok(());
+        }
+        let (xs, shape) = self.slot_of(node, x)?;
+        let o = self.new_slot(shape.iter().product());
+        self.push_as(node, op, Step::Unary { act, x: xs, out: o }, out, shape);
+        Ok(())
     }
 
     fn plan(&mut self, node: &pb::NodeProto) -> Result<(), PolicyError> {
@@ -544,15 +918,12 @@ impl<'a> Planner<'a> {
         let out_name = node.output.first().cloned().unwrap_or_default();
         let used_outputs =
             node.output.iter().skip(1).filter(|o| self.uses.contains_key(*o)).count();
-        if used_outputs > 0 {
+        if used_outputs > 0 && node.op_type != "Split" {
             return Err(err(p, node, "only the first output is supported"));
         }
         match node.op_type.as_str() {
             "Constant" => {
-                let t = attr(node, "value")
-                    .and_then(|a| a.t.as_ref())
-                    .ok_or_else(|| err(p, node, "only `value` constants are supported"))?;
-                let v = self.load_tensor(t)?;
+                let v = self.constant(node)?;
                 self.vals.insert(out_name, v);
             }
             "Identity" | "Reshape" | "Flatten" | "Squeeze" | "Unsqueeze" => {
@@ -621,25 +992,8 @@ impl<'a> Planner<'a> {
                 if new_shape.iter().product::<usize>() != total {
                     return Err(err(p, node, format!("cannot reshape {shape:?} to {new_shape:?}")));
                 }
-                let nv = match v {
-                    Val::Slot { slot, .. } => Val::Slot { slot, shape: new_shape },
-                    Val::Const { data, .. } => Val::Const { data, shape: new_shape },
-                    Val::Ints { data, .. } => Val::Ints { data, shape: new_shape },
-                };
-                let src = &node.input[0];
-                if let Some(&g) = self.gemm_of.get(src) {
-                    self.gemm_of.insert(out_name.clone(), g);
-                }
-                if let Some(&g) = self.gemm_direct.get(src) {
-                    self.gemm_direct.insert(out_name.clone(), g);
-                }
-                // A view shares its source's buffer: its readers count as readers of the root.
-                let root = self.root_of(src);
-                let u = self.uses.get(&out_name).copied().unwrap_or(0);
-                let r = self.uses.entry(root.clone()).or_default();
-                *r = (*r + u).saturating_sub(1);
-                self.root.insert(out_name.clone(), root);
-                self.vals.insert(out_name, nv);
+                let src = node.input[0].clone();
+                self.view(&src, &out_name, v.with_shape(new_shape));
             }
             "Gemm" => {
                 if attr_i(node, "transA", 0) != 0 {
@@ -656,7 +1010,8 @@ impl<'a> Planner<'a> {
                     return Err(err(p, node, format!("A {ashape:?} does not fit B {bshape:?}")));
                 }
                 let b = if trans_b { transpose2(&b, n, k) } else { b };
-                let w = kernels::pack_b(&b, k, n, attr_f(node, "alpha", 1.0));
+                let nr = kernels::panel_width(n);
+                let w = kernels::pack_b(&b, k, n, attr_f(node, "alpha", 1.0), nr);
                 let m = ashape[0];
                 let bias = match self.opt_val(node, 2) {
                     None => None,
@@ -667,7 +1022,7 @@ impl<'a> Planner<'a> {
                     }
                 };
                 let out = self.new_slot(m * n);
-                let s = Step::Gemm { a, m, k, n, w, bias, act: None, out };
+                let s = Step::Gemm { a, m, k, n, nr, w, bias, act: None, out };
                 let ix = self.push(node, s, vec![m, n]);
                 self.gemm_of.insert(out_name.clone(), ix);
                 self.gemm_direct.insert(out_name, ix);
@@ -694,10 +1049,11 @@ impl<'a> Planner<'a> {
                 out_shape.extend([m, n]);
                 let (a, _) = self.slot(node, 0)?;
                 if let (Val::Const { data, .. }, 1) = (&bv, bbatch) {
-                    let w = kernels::pack_b(data, k, n, 1.0);
+                    let nr = kernels::panel_width(n);
+                    let w = kernels::pack_b(data, k, n, 1.0, nr);
                     let rows = abatch * m;
                     let out = self.new_slot(rows * n);
-                    let s = Step::Gemm { a, m: rows, k, n, w, bias: None, act: None, out };
+                    let s = Step::Gemm { a, m: rows, k, n, nr, w, bias: None, act: None, out };
                     let ix = self.push(node, s, out_shape);
                     self.gemm_of.insert(out_name.clone(), ix);
                     self.gemm_direct.insert(out_name, ix);
@@ -708,54 +1064,49 @@ impl<'a> Planner<'a> {
                     let (b, _) = self.slot(node, 1)?;
                     let batch = abatch.max(bbatch);
                     let a_stride = if abatch == 1 { 0 } else { m * k };
-                    let b_stride = if bbatch == 1 { 0 } else { k * n };
+                    // Pack each of b's matrices into panels (one gather, folded with the
+                    // transpose or select that made b).
+                    let one = kernels::pack_table(k, n, kernels::NR16);
+                    let mut table = Vec::with_capacity(bbatch * one.len());
+                    for t in 0..bbatch {
+                        table
+                            .extend(one.iter().map(|i| i.map_or(ZERO, |i| (t * k * n + i) as u32)));
+                    }
+                    let b_stride = if bbatch == 1 { 0 } else { one.len() };
+                    let (src, table) = self.compose(&node.input[1].clone(), b, table);
+                    let packed = self.new_slot(table.len());
+                    self.steps.push(Step::Gather { x: src, table, out: packed });
+                    self.step_names.push((node_label(node), "MatMul.pack".into()));
+                    let b = packed;
                     let out = self.new_slot(batch * m * n);
                     let s = Step::BatchMatMul { a, b, batch, m, k, n, a_stride, b_stride, out };
                     self.push(node, s, out_shape);
                 }
             }
             "Conv" => self.conv(node)?,
-            "Add" | "Sub" | "Mul" | "Div" => {
+            op if BinOp::of(op).is_some() => {
                 if node.op_type == "Add" && self.fuse_bias(node)? {
                     return Ok(());
                 }
-                let op = match node.op_type.as_str() {
-                    "Add" => BinOp::Add,
-                    "Sub" => BinOp::Sub,
-                    "Mul" => BinOp::Mul,
-                    _ => BinOp::Div,
-                };
-                let (a, ashape) = self.slot(node, 0)?;
-                let (b, bshape) = self.slot(node, 1)?;
-                let shape = broadcast(&ashape, &bshape).ok_or_else(|| {
-                    err(p, node, format!("cannot broadcast {ashape:?} and {bshape:?}"))
-                })?;
-                let a_idx = (ashape != shape).then(|| broadcast_table(&ashape, &shape));
-                let b_idx = (bshape != shape).then(|| broadcast_table(&bshape, &shape));
-                let out = self.new_slot(shape.iter().product());
-                self.push(node, Step::Binary { op, a, b, a_idx, b_idx, out }, shape);
+                let op = BinOp::of(op).ok_or_else(|| err(p, node, "not a binary operator"))?;
+                self.binary(node, op)?;
             }
-            "Relu" | "Elu" | "Tanh" | "Sigmoid" => {
+            "Relu" | "Elu" | "Tanh" | "Sigmoid" | "Erf" | "Exp" | "Sqrt" | "Neg" | "Abs"
+            | "Reciprocal" => {
                 let act = match node.op_type.as_str() {
                     "Relu" => Act::Relu,
                     "Elu" => Act::Elu(attr_f(node, "alpha", 1.0)),
                     "Tanh" => Act::Tanh,
-                    _ => Act::Sigmoid,
+                    "Sigmoid" => Act::Sigmoid,
+                    "Erf" => Act::Erf,
+                    "Exp" => Act::Exp,
+                    "Sqrt" => Act::Sqrt,
+                    "Neg" => Act::Neg,
+                    "Abs" => Act::Abs,
+                    _ => Act::Reciprocal,
                 };
                 let src = node.input.first().cloned().unwrap_or_default();
-                if let Some(&g) = self.gemm_of.get(&src)
-                    && self.single_use(&src)
-                    && let Step::Gemm { act: slot_act @ None, .. }
-                    | Step::Conv { act: slot_act @ None, .. } = &mut self.steps[g]
-                {
-                    *slot_act = Some(act);
-                    let v = self.val(node, 0)?.clone();
-                    self.vals.insert(out_name, v);
-                    return Ok(());
-                }
-                let (x, shape) = self.slot(node, 0)?;
-                let out = self.new_slot(shape.iter().product());
-                self.push(node, Step::Unary { act, x, out }, shape);
+                self.activation(node, &node.op_type, act, &src, &out_name)?;
             }
             "Transpose" => {
                 let v = self.val(node, 0)?.clone();
@@ -771,33 +1122,34 @@ impl<'a> Planner<'a> {
                 }
                 let out_shape: Vec<usize> = perm.iter().map(|&d| shape[d]).collect();
                 let table = transpose_table(&shape, &perm);
-                if let Val::Const { data, .. } = &v {
-                    let data = table.iter().map(|&i| data[i as usize]).collect();
-                    self.vals.insert(out_name, Val::Const { data, shape: out_shape });
-                    return Ok(());
-                }
-                let (x, _) = self.slot(node, 0)?;
-                let out = self.new_slot(table.len());
-                self.push(node, Step::Gather { x, table, out }, out_shape);
+                self.select(node, &v, table, out_shape, &out_name)?;
             }
             "Concat" => {
                 let first = self.val(node, 0)?.shape().to_vec();
                 let axis = axis_of(attr_i(node, "axis", 0), first.len())
                     .ok_or_else(|| err(p, node, "bad axis"))?;
-                let mut parts = Vec::new();
                 let mut out_shape = first.clone();
                 out_shape[axis] = 0;
+                let mut blocks = Vec::new();
                 for i in 0..node.input.len() {
-                    let (s, shape) = self.slot(node, i)?;
+                    let shape = self.val(node, i)?.shape().to_vec();
                     if shape.len() != first.len()
                         || (0..shape.len()).any(|d| d != axis && shape[d] != first[d])
                     {
                         return Err(err(p, node, format!("{shape:?} does not fit {first:?}")));
                     }
                     out_shape[axis] += shape[axis];
-                    parts.push((s, shape[axis..].iter().product()));
+                    blocks.push(shape[axis..].iter().product::<usize>());
                 }
-                let outer = first[..axis].iter().product();
+                let outer: usize = first[..axis].iter().product();
+                if let Some(v) = self.fold_concat(node, &blocks, outer, &out_shape)? {
+                    self.vals.insert(out_name, v);
+                    return Ok(());
+                }
+                let mut parts = Vec::new();
+                for (i, block) in blocks.into_iter().enumerate() {
+                    parts.push((self.slot(node, i)?.0, block));
+                }
                 let out = self.new_slot(out_shape.iter().product());
                 self.push(node, Step::Concat { parts, outer, out }, out_shape);
             }
@@ -821,24 +1173,22 @@ impl<'a> Planner<'a> {
                 let d: usize = shape[axis..].iter().product();
                 let (g, _) = self.consts(node, 1)?;
                 let b = match self.opt_val(node, 2) {
-                    Some(_) => self.consts(node, 2)?.0,
-                    None => vec![0.0; d],
+                    Some(_) => Some(self.consts(node, 2)?.0),
+                    None => None,
                 };
-                if g.len() != d || b.len() != d {
+                if g.len() != d || b.as_ref().is_some_and(|b| b.len() != d) {
                     return Err(err(p, node, format!("scale/bias must have {d} values")));
                 }
                 let eps = attr_f(node, "epsilon", 1e-5);
                 let out = self.new_slot(shape.iter().product());
-                self.push(node, Step::LayerNorm { x, g, b, eps, out }, shape);
+                let s = Step::LayerNorm { x, d, g: Some(g), b, eps, div: false, out };
+                self.push(node, s, shape);
             }
             "ReduceMean" => {
                 let (x, shape) = self.slot(node, 0)?;
                 let axes = match attr_ints(node, "axes") {
                     Some(a) => Some(a),
-                    None if node.input.len() > 1 && !node.input[1].is_empty() => {
-                        Some(self.ints(node, 1)?)
-                    }
-                    None => None,
+                    None => self.opt_ints(node, 1)?,
                 };
                 let axes: Vec<usize> = match axes {
                     Some(a) if !a.is_empty() => a
@@ -864,6 +1214,14 @@ impl<'a> Planner<'a> {
                 let s = Step::Reduce { x, table, scale: 1.0 / count.max(1) as f32, out };
                 self.push(node, s, out_shape);
             }
+            "Shape" => self.shape_of(node)?,
+            "ConstantOfShape" => self.constant_of_shape(node)?,
+            "Cast" => self.cast(node)?,
+            "Slice" => self.slice(node)?,
+            "Gather" => self.gather(node)?,
+            "Split" => self.split(node)?,
+            "Expand" => self.expand(node)?,
+            "Where" => self.where_(node)?,
             other => return Err(err(p, node, format!("operator `{other}` is not planned"))),
         }
         Ok(())
@@ -949,79 +1307,75 @@ impl<'a> Planner<'a> {
         let st = attr_ints(node, "strides").unwrap_or(vec![1, 1]);
         let dl = attr_ints(node, "dilations").unwrap_or(vec![1, 1]);
         let pd = attr_ints(node, "pads").unwrap_or(vec![0, 0, 0, 0]);
-        if st.len() != 2 || dl.len() != 2 || pd.len() != 4 || st.iter().chain(&dl).any(|&v| v < 1) {
+        if st.len() != 2
+            || dl.len() != 2
+            || pd.len() != 4
+            || st.iter().chain(&dl).any(|&v| v < 1)
+            || pd.iter().any(|&v| v < 0)
+        {
             return Err(err(p, node, "bad strides, dilations or pads"));
         }
-        let [sh, sw, dh, dw] = [st[0], st[1], dl[0], dl[1]];
-        let (pt, pl) = (pd[0], pd[1]);
-        let oh = (h as i64 + pd[0] + pd[2] - dh * (kh as i64 - 1) - 1) / sh + 1;
-        let ow = (wd as i64 + pd[1] + pd[3] - dw * (kw as i64 - 1) - 1) / sw + 1;
-        if oh < 1 || ow < 1 {
+        let [sh, sw, dh, dw] = [st[0], st[1], dl[0], dl[1]].map(|v| v as usize);
+        let [pt, pl, pb, pr] = [pd[0], pd[1], pd[2], pd[3]].map(|v| v as usize);
+        let (hp, wp) = (h + pt + pb, wd + pl + pr);
+        let (ekh, ekw) = (dh * (kh - 1) + 1, dw * (kw - 1) + 1);
+        if hp < ekh || wp < ekw {
             return Err(err(p, node, "empty output"));
         }
-        let (oh, ow) = (oh as usize, ow as usize);
+        let (oh, ow) = ((hp - ekh) / sh + 1, (wp - ekw) / sw + 1);
         let (pos, k) = (oh * ow, c * kh * kw);
         let wt = transpose2(&w, co, k); // [k, co]
         let bias = match self.opt_val(node, 2) {
             Some(_) => Some(self.consts(node, 2)?.0),
             None => None,
         };
-        let w = kernels::pack_b(&wt, k, co, 1.0);
-        let prod = self.new_slot(nb * pos * co);
+        let nr = kernels::panel_width(co);
+        let w = kernels::pack_b(&wt, k, co, 1.0, nr);
         let label = node_label(node);
-        if pd.iter().all(|&v| v == 0) {
-            // Patches in place: position (b, oy, ox) starts at x[b, 0, oy*sh, ox*sw].
-            let mut bases = Vec::with_capacity(nb * pos);
-            for b in 0..nb {
-                for oy in 0..oh {
-                    for ox in 0..ow {
-                        bases.push(((b * c * h) + oy * sh as usize) * wd + ox * sw as usize);
+        // A padded convolution reads a zero-padded copy of its input (the padding is never
+        // written, so it stays 0).
+        let x = if hp != h || wp != wd {
+            let mut table = vec![ZERO; nb * c * hp * wp];
+            for plane in 0..nb * c {
+                for y in 0..h {
+                    for xx in 0..wd {
+                        let dst = (plane * hp + y + pt) * wp + pl + xx;
+                        table[dst] = ((plane * h + y) * wd + xx) as u32;
                     }
                 }
             }
-            let mut offsets = Vec::with_capacity(k);
-            for ch in 0..c {
-                for ky in 0..kh {
-                    for kx in 0..kw {
-                        offsets.push((ch * h + ky * dh as usize) * wd + kx * dw as usize);
-                    }
-                }
-            }
-            let u32s = |v: Vec<usize>| v.into_iter().map(|x| x as u32).collect();
-            let (bases, offsets) = (u32s(bases), u32s(offsets));
-            self.steps.push(Step::Conv { x, bases, offsets, w, n: co, bias, act: None, out: prod });
-            self.step_names.push((label.clone(), "Conv".into()));
+            // Folded with the select or transpose that made the input.
+            let (src, table) = self.compose(&node.input[0].clone(), x, table);
+            let padded = self.new_slot(table.len());
+            self.steps.push(gather_step(src, table, padded));
+            self.step_names.push((label.clone(), "Conv.pad".into()));
+            padded
         } else {
-            // Padded: im2col through a gather table (padding reads 0), then the product.
-            let mut table = Vec::with_capacity(nb * pos * k);
-            for b in 0..nb {
-                for oy in 0..oh as i64 {
-                    for ox in 0..ow as i64 {
-                        for ch in 0..c {
-                            for ky in 0..kh as i64 {
-                                for kx in 0..kw as i64 {
-                                    let iy = oy * sh - pt + ky * dh;
-                                    let ix = ox * sw - pl + kx * dw;
-                                    let inside =
-                                        (0..h as i64).contains(&iy) && (0..wd as i64).contains(&ix);
-                                    table.push(if inside {
-                                        (((b * c + ch) * h + iy as usize) * wd + ix as usize) as u32
-                                    } else {
-                                        ZERO
-                                    });
-                                }
-                            }
-                        }
-                    }
+            x
+        };
+        // Patches in place: position (b, oy, ox) starts at x[b, 0, oy*sh, ox*sw].
+        let mut bases = Vec::with_capacity(nb * pos);
+        for b in 0..nb {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    bases.push(((b * c * hp) + oy * sh) * wp + ox * sw);
                 }
             }
-            let col = self.new_slot(table.len());
-            self.steps.push(Step::Gather { x, table, out: col });
-            self.step_names.push((label.clone(), "Conv.im2col".into()));
-            let m = nb * pos;
-            self.steps.push(Step::Gemm { a: col, m, k, n: co, w, bias, act: None, out: prod });
-            self.step_names.push((label, "Conv.gemm".into()));
         }
+        let mut offsets = Vec::with_capacity(k);
+        for ch in 0..c {
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    offsets.push((ch * hp + ky * dh) * wp + kx * dw);
+                }
+            }
+        }
+        let u32s = |v: Vec<usize>| v.into_iter().map(|x| x as u32).collect();
+        let (bases, offsets) = (u32s(bases), u32s(offsets));
+        let prod = self.new_slot(nb * pos * co);
+        let conv = Step::Conv { x, bases, offsets, w, n: co, nr, bias, act: None, out: prod };
+        self.steps.push(conv);
+        self.step_names.push((label, "Conv".into()));
         let g = self.steps.len() - 1;
         // Back to NCHW: out[(b, o, q)] = prod[(b, q, o)].
         let out = self.new_slot(nb * co * pos);
@@ -1071,29 +1425,37 @@ impl NativeEngine {
             .iter()
             .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
             .map_or(13, |o| o.version);
-        let mut uses: HashMap<String, usize> = HashMap::new();
-        for n in &graph.node {
-            for i in n.input.iter().filter(|i| !i.is_empty()) {
-                *uses.entry(i.clone()).or_default() += 1;
-            }
-        }
         let graph_outputs: Vec<String> = graph.output.iter().map(|o| o.name.clone()).collect();
-        for o in &graph_outputs {
-            *uses.entry(o.clone()).or_default() += 1;
-        }
         let mut planner = Planner {
             path: &p,
             opset,
             model_dir: path.parent().map(|d| d.display().to_string()),
             vals: HashMap::new(),
+            materialized: HashMap::new(),
             slots: Vec::new(),
             steps: Vec::new(),
             step_names: Vec::new(),
-            uses,
+            uses: HashMap::new(),
             root: HashMap::new(),
             gemm_of: HashMap::new(),
             gemm_direct: HashMap::new(),
+            dead: Default::default(),
         };
+        let items = fuse::fuse(graph, &graph_outputs, &|t| match planner.load_tensor(t) {
+            Ok(Val::Const { data, shape }) => Some((data, shape)),
+            Ok(Val::Ints { data, shape }) => {
+                Some((data.iter().map(|&v| v as f32).collect(), shape))
+            }
+            _ => None,
+        });
+        for item in &items {
+            for i in item.inputs() {
+                *planner.uses.entry(i.to_string()).or_default() += 1;
+            }
+        }
+        for o in &graph_outputs {
+            *planner.uses.entry(o.clone()).or_default() += 1;
+        }
         for t in &graph.initializer {
             let v = planner.load_tensor(t)?;
             planner.vals.insert(t.name.clone(), v);
@@ -1126,8 +1488,8 @@ impl NativeEngine {
             inputs.push((name, shape));
             input_slots.push(slot);
         }
-        for node in &graph.node {
-            planner.plan(node)?;
+        for item in &items {
+            planner.plan_item(item)?;
         }
         let mut output_slots = Vec::new();
         for o in &graph_outputs {
@@ -1148,7 +1510,18 @@ impl NativeEngine {
                 }
             });
         }
-        let Planner { slots, steps, step_names, .. } = planner;
+        let Planner { mut slots, steps, step_names, dead, .. } = planner;
+        let mut kept = Vec::with_capacity(steps.len());
+        let mut kept_names = Vec::with_capacity(steps.len());
+        for (i, (step, name)) in steps.into_iter().zip(step_names).enumerate() {
+            if dead.contains(&i) {
+                slots[step.out()] = Vec::new(); // nothing reads it any more
+            } else {
+                kept.push(step);
+                kept_names.push(name);
+            }
+        }
+        let (steps, step_names) = (kept, kept_names);
         Ok(NativeEngine {
             path: p,
             inputs,
