@@ -17,6 +17,7 @@
 //! What it does not do: no DDS in the library core, no motor safety (the PD bridge owns that).
 
 pub mod action;
+pub mod dump;
 pub mod engine;
 pub mod native;
 pub mod node;
@@ -50,6 +51,9 @@ pub enum PolicyError {
     /// A non-finite value in an input or output.
     #[error("non-finite value in {0}")]
     NonFinite(String),
+    /// The input dump could not be written.
+    #[error("input dump {0}")]
+    Dump(String),
 }
 
 rpl_runtime::node_file! {

@@ -2,18 +2,35 @@
 //! LowState tick), keeps the latest commands (decaying a locomotion command that went silent to
 //! stance at zero velocity), and turns the policy's targets into JointTargets messages, one per
 //! configured output topic, each stamped with the state it was computed from.
+//!
+//! Perception (a policy reading depth or a height scan): the latest DepthObservation and
+//! HeightScan are kept; before the first one the terms read zeros. The network runs on every
+//! acting state either way (a warm history, as RPL's released deploy runs it whether applied or
+//! not), but when the newest perception is older than `perception_timeout.stop` (counted from
+//! the first state while none has arrived) the targets are withheld and, if the bridge reports
+//! that it is applying policy targets, a damping request is queued
+//! ([`PolicyNode::take_bridge_request`]): the stale-depth stop of RPL's released deploy, into
+//! the bridge's safe state.
 
 use std::collections::VecDeque;
 
 use rpl_msgs::{
     builtin_interfaces::Time,
-    rpl_msgs::{DepthObservation, JointTargets, LocomotionCommand, RobotState, UpperBodyCommand},
+    rpl_msgs::{
+        BridgeRequest, BridgeStatus, DepthObservation, HeightScan, JointTargets, LocomotionCommand,
+        RobotState, UpperBodyCommand,
+    },
     std_msgs::Header,
 };
 use rpl_runtime::config::{KeyError, Validate};
 use serde::Deserialize;
 
-use crate::{Policy, PolicyError, obs::StepInput, spec::MOTORS};
+use crate::{
+    Policy, PolicyError,
+    dump::{DumpConfig, InputDump},
+    obs::StepInput,
+    spec::{InputSpec, MOTORS, Source},
+};
 
 /// One output topic and the motors it carries.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -41,6 +58,22 @@ pub struct NodeConfig {
     /// Depth observation in (perceptive policies).
     #[serde(default = "t_perception")]
     pub perception_topic: String,
+    /// Height scan in (privileged teachers; the sim's ground truth).
+    #[serde(default = "t_height_scan")]
+    pub height_scan_topic: String,
+    /// The bridge's status in (whether the targets are being applied).
+    #[serde(default = "t_status")]
+    pub bridge_status_topic: String,
+    /// Requests to the bridge out (damping on stale perception).
+    #[serde(default = "t_request")]
+    pub bridge_request_topic: String,
+    /// When depth or a height scan counts as stale.
+    #[serde(default)]
+    pub perception_timeout: PerceptionTimeout,
+    /// Writes every step's model inputs to an `.npz` when the node stops (a diagnostic; see
+    /// [`crate::dump`]).
+    #[serde(default)]
+    pub dump_inputs: Option<DumpConfig>,
     /// Targets out, split by motor.
     pub outputs: Vec<OutputTopic>,
     /// A state older than this (s, by its stamp against the node clock) is not acted on.
@@ -61,6 +94,32 @@ pub struct NodeConfig {
     /// Sim lockstep: wait (bounded) until the commands cover a state's time before acting on it.
     #[serde(default)]
     pub lockstep: CommandWait,
+}
+
+/// Perception liveness (s of node time, against the newest message's stamp).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptionTimeout {
+    /// Older than this: a warning.
+    #[serde(default = "d_stale_warn")]
+    pub warn: f64,
+    /// Older than this: no targets, and damping if the bridge is applying them.
+    #[serde(default = "d_stale_stop")]
+    pub stop: f64,
+}
+
+fn d_stale_warn() -> f64 {
+    0.3
+}
+
+fn d_stale_stop() -> f64 {
+    0.5
+}
+
+impl Default for PerceptionTimeout {
+    fn default() -> Self {
+        PerceptionTimeout { warn: d_stale_warn(), stop: d_stale_stop() }
+    }
 }
 
 /// How commands are matched to states.
@@ -85,6 +144,26 @@ pub struct CommandWait {
     /// Wall seconds to wait.
     #[serde(default = "d_wait")]
     pub timeout: f64,
+    /// Wait for the depth observation a state's time should see (perceptive policies): with
+    /// cameras capturing every `period` s of sim time from 0 and delivering `latency` s later,
+    /// the state at time t waits for an observation stamped at or after the last capture
+    /// delivered by t.
+    #[serde(default)]
+    pub perception: Option<PerceptionWait>,
+    /// Wait for the height scan of each state's tick (privileged teachers).
+    #[serde(default)]
+    pub wait_for_height_scan: bool,
+}
+
+/// The camera timing a lockstep wait for depth assumes (the sim's depth config).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptionWait {
+    /// Seconds between captures.
+    pub period: f64,
+    /// Seconds from a capture to its delivery.
+    #[serde(default)]
+    pub latency: f64,
 }
 
 fn d_wait() -> f64 {
@@ -93,7 +172,12 @@ fn d_wait() -> f64 {
 
 impl Default for CommandWait {
     fn default() -> Self {
-        CommandWait { wait_for_commands: false, timeout: d_wait() }
+        CommandWait {
+            wait_for_commands: false,
+            timeout: d_wait(),
+            perception: None,
+            wait_for_height_scan: false,
+        }
     }
 }
 
@@ -139,6 +223,15 @@ fn t_upper() -> String {
 fn t_perception() -> String {
     "/rpl/perception".into()
 }
+fn t_height_scan() -> String {
+    "/rpl/sim/height_scan".into()
+}
+fn t_status() -> String {
+    "/rpl/bridge/status".into()
+}
+fn t_request() -> String {
+    "/rpl/bridge/request".into()
+}
 fn d_state_timeout() -> f64 {
     0.1
 }
@@ -174,6 +267,29 @@ impl Validate for NodeConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(KeyError::new(key, "must be > 0 s"));
             }
+        }
+        let t = &self.perception_timeout;
+        for (key, v) in [("perception_timeout.warn", t.warn), ("perception_timeout.stop", t.stop)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(KeyError::new(key, "must be > 0 s"));
+            }
+        }
+        if t.warn > t.stop {
+            return Err(KeyError::new("perception_timeout.warn", "must not exceed `stop`"));
+        }
+        if let Some(p) = &self.lockstep.perception
+            && !(p.period.is_finite()
+                && p.period > 0.0
+                && p.latency.is_finite()
+                && p.latency >= 0.0)
+        {
+            return Err(KeyError::new(
+                "lockstep.perception",
+                "needs a period > 0 s and a latency >= 0 s",
+            ));
+        }
+        if let Some(d) = &self.dump_inputs {
+            d.validate().map_err(|e| e.under("dump_inputs"))?;
         }
         if self.outputs.is_empty() {
             return Err(KeyError::new("outputs", "needs at least one output topic"));
@@ -221,6 +337,12 @@ pub struct NodeCounts {
     pub bad_commands: u64,
     /// Policy steps taken on a decayed (silent) locomotion command.
     pub decayed_steps: u64,
+    /// Policy steps whose targets were withheld because the perception was stale.
+    pub stale_perception: u64,
+    /// Damping requests sent to the bridge.
+    pub damping_requests: u64,
+    /// Depth observations and height scans received.
+    pub perception_messages: u64,
 }
 
 /// What the node does with its inputs.
@@ -231,6 +353,19 @@ pub struct PolicyNode {
     command_at: Option<i64>,
     upper_ref: [f32; 29],
     depth: Option<DepthObservation>,
+    height_scan: Option<HeightScan>,
+    reads_depth: bool,
+    reads_scan: bool,
+    /// Node time of the first state of the episode (staleness before any perception).
+    first_state_at: Option<i64>,
+    /// Whether the last acting state found the perception stale.
+    stale: bool,
+    /// Whether the newest perception was older than `perception_timeout.warn`.
+    warned: bool,
+    bridge_active: bool,
+    request: Option<BridgeRequest>,
+    last_request_at: Option<i64>,
+    dump: Option<InputDump>,
     outputs: Vec<JointTargets>,
     counts: NodeCounts,
     last_tick: Option<u32>,
@@ -283,6 +418,14 @@ impl PolicyNode {
             .map(|_| JointTargets { source: source.clone(), ..JointTargets::default() })
             .collect();
         let command = config.default_command.to_msg();
+        let spec = policy.spec();
+        let reads_depth = spec.uses(Source::CamDepth)
+            || spec
+                .inputs
+                .iter()
+                .any(|i| matches!(i, InputSpec::Depth { .. } | InputSpec::Dfsv { .. }));
+        let reads_scan = spec.uses(Source::HeightScan);
+        let dump = config.dump_inputs.as_ref().map(|d| InputDump::new(&policy, d.max_steps));
         PolicyNode {
             policy,
             config,
@@ -290,6 +433,16 @@ impl PolicyNode {
             command_at: None,
             upper_ref,
             depth: None,
+            height_scan: None,
+            reads_depth,
+            reads_scan,
+            first_state_at: None,
+            stale: false,
+            warned: false,
+            bridge_active: false,
+            request: None,
+            last_request_at: None,
+            dump,
             outputs,
             counts: NodeCounts::default(),
             last_tick: None,
@@ -387,7 +540,84 @@ impl PolicyNode {
 
     /// A depth observation arrived (kept until the next).
     pub fn on_depth(&mut self, obs: DepthObservation) {
+        self.counts.perception_messages += 1;
         self.depth = Some(obs);
+    }
+
+    /// A height scan arrived (kept until the next).
+    pub fn on_height_scan(&mut self, scan: HeightScan) {
+        self.counts.perception_messages += 1;
+        self.height_scan = Some(scan);
+    }
+
+    /// The bridge reported its state.
+    pub fn on_bridge_status(&mut self, status: &BridgeStatus) {
+        self.bridge_active = status.state == BridgeStatus::STATE_ACTIVE;
+    }
+
+    /// Whether the policy reads depth (a `cam_depth` term or depth/DFSV inputs).
+    pub fn reads_depth(&self) -> bool {
+        self.reads_depth
+    }
+
+    /// Whether the policy reads a height scan.
+    pub fn reads_height_scan(&self) -> bool {
+        self.reads_scan
+    }
+
+    /// A request for the bridge, if one is due (damping on stale perception while the bridge
+    /// applies the targets; repeated at most every 0.5 s while it lasts).
+    pub fn take_bridge_request(&mut self) -> Option<BridgeRequest> {
+        self.request.take()
+    }
+
+    /// The input dump, if configured.
+    pub fn dump(&self) -> Option<&InputDump> {
+        self.dump.as_ref()
+    }
+
+    /// Sim lockstep: whether the perception the state of `tick` should see has arrived (always
+    /// true for what the policy does not read or the lockstep config does not wait for).
+    pub fn perception_covers(&self, tick: u32) -> bool {
+        let l = &self.config.lockstep;
+        let scan_ok = !(self.reads_scan && l.wait_for_height_scan)
+            || self.height_scan.as_ref().is_some_and(|h| h.tick >= tick);
+        let depth_ok = match (self.reads_depth, l.perception) {
+            (true, Some(w)) => {
+                let t = f64::from(tick) * self.physics_dt();
+                // The last capture delivered by t (captures at k * period from 0).
+                let k = ((t - w.latency) / w.period + 1e-6).floor();
+                k < 0.0
+                    || self
+                        .depth
+                        .as_ref()
+                        .is_some_and(|d| ns(d.header.stamp) as f64 >= (k * w.period) * 1e9 - 1e5)
+            }
+            _ => true,
+        };
+        scan_ok && depth_ok
+    }
+
+    fn physics_dt(&self) -> f64 {
+        let t = &self.policy.spec().timing;
+        t.control_dt / f64::from(t.decimation)
+    }
+
+    /// Age (s) at `now` of the stalest perception the policy reads, counted from the episode's
+    /// first state for what has not arrived yet; `None` if it reads none.
+    pub fn perception_age(&self, now: Time) -> Option<f64> {
+        let now = ns(now);
+        let since = |stamp: Option<Time>| {
+            let from = stamp.map(ns).or(self.first_state_at).unwrap_or(now);
+            (now - from) as f64 * 1e-9
+        };
+        let depth = self.reads_depth.then(|| since(self.depth.as_ref().map(|d| d.header.stamp)));
+        let scan =
+            self.reads_scan.then(|| since(self.height_scan.as_ref().map(|h| h.header.stamp)));
+        match (depth, scan) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
     }
 
     /// The locomotion command in force at `now`: the latest, or, once it is older than
@@ -444,8 +674,12 @@ impl PolicyNode {
             self.loco_queue.clear();
             self.upper_queue.clear();
             self.command_stamp = None;
+            self.depth = None;
+            self.height_scan = None;
+            self.first_state_at = None;
         }
         self.last_tick = Some(state.tick);
+        self.first_state_at.get_or_insert(ns(now));
         if !self.acts_on(state.tick) {
             return Ok(None);
         }
@@ -470,16 +704,62 @@ impl PolicyNode {
             }
         };
         let (command, decayed) = self.effective_command(at);
-        let input = StepInput { state, command: &command, upper_ref: &self.upper_ref };
-        let targets = match self.policy.step(&input, self.depth.as_ref()) {
-            Ok(t) => t,
-            Err(e) => {
-                self.counts.refused += 1;
-                return Err(e);
-            }
+        let input = StepInput {
+            state,
+            command: &command,
+            upper_ref: &self.upper_ref,
+            depth: self.depth.as_ref(),
+            height_scan: self.height_scan.as_ref(),
         };
+        let age = self.perception_age(now);
+        if let Err(e) = self.policy.step(&input) {
+            self.counts.refused += 1;
+            return Err(e);
+        }
         self.counts.steps += 1;
         self.counts.decayed_steps += u64::from(decayed);
+        let stale = age.is_some_and(|a| a > self.config.perception_timeout.stop);
+        let late = age.is_some_and(|a| a > self.config.perception_timeout.warn);
+        if late && !self.warned {
+            tracing::warn!(tick = state.tick, age = age.unwrap_or(0.0), "perception is late");
+        }
+        self.warned = late;
+        if stale != self.stale {
+            if stale {
+                tracing::error!(
+                    tick = state.tick,
+                    age = age.unwrap_or(0.0),
+                    bridge_active = self.bridge_active,
+                    "perception stale: targets withheld"
+                );
+            } else {
+                tracing::info!(tick = state.tick, "perception fresh again: targets resume");
+            }
+            self.stale = stale;
+        }
+        let published = !stale;
+        if let Some(d) = self.dump.as_mut() {
+            d.record(&self.policy, state.tick, ns(state.header.stamp), published);
+        }
+        if stale {
+            self.counts.stale_perception += 1;
+            let due = self.last_request_at.is_none_or(|t| ns(now) - t >= 500_000_000);
+            if self.bridge_active && due {
+                self.last_request_at = Some(ns(now));
+                self.counts.damping_requests += 1;
+                self.request = Some(BridgeRequest {
+                    header: Header { stamp: now, frame_id: String::new() },
+                    request: BridgeRequest::REQUEST_DAMP,
+                    reason: format!(
+                        "policy {}: perception stale ({:.2} s)",
+                        self.policy.spec().name,
+                        age.unwrap_or(0.0)
+                    ),
+                });
+            }
+            return Ok(None);
+        }
+        let targets = self.policy.targets();
         for (msg, out) in self.outputs.iter_mut().zip(&self.config.outputs) {
             msg.header = Header { stamp: now, frame_id: String::new() };
             msg.state_stamp = state.header.stamp;

@@ -1,9 +1,12 @@
-//! Observation building: terms -> frame -> history -> the f32 tensor an ONNX input takes.
-//! Buffers are sized at construction; a step writes into them without allocating.
+//! Observation building: terms -> frame -> history -> the f32 tensor of one observation group;
+//! an ONNX input concatenates its groups. Buffers are sized at construction; a step writes into
+//! them without allocating.
 
-use rpl_msgs::rpl_msgs::{LocomotionCommand, RobotState};
+use rpl_msgs::rpl_msgs::{DepthObservation, HeightScan, LocomotionCommand, RobotState};
 
-use crate::spec::{History, HistoryFill, HistoryOrder, PolicySpec, Source, Term};
+use crate::spec::{
+    History, HistoryFill, HistoryLayout, HistoryOrder, PolicySpec, ResolvedGroup, Source, Term,
+};
 
 /// Everything a policy step reads.
 #[derive(Debug, Clone, Copy)]
@@ -15,16 +18,32 @@ pub struct StepInput<'a> {
     /// Absolute upper-body reference targets by motor index (all 29; defaults where nothing is
     /// commanded).
     pub upper_ref: &'a [f32; 29],
+    /// The latest depth observation, if any (perceptive policies).
+    pub depth: Option<&'a DepthObservation>,
+    /// The latest height scan, if any (privileged teachers).
+    pub height_scan: Option<&'a HeightScan>,
+}
+
+impl<'a> StepInput<'a> {
+    /// A proprioceptive input (no depth, no height scan).
+    pub fn new(
+        state: &'a RobotState,
+        command: &'a LocomotionCommand,
+        upper_ref: &'a [f32; 29],
+    ) -> StepInput<'a> {
+        StepInput { state, command, upper_ref, depth: None, height_scan: None }
+    }
 }
 
 #[derive(Debug, Clone)]
 struct TermPlan {
     source: Source,
+    offset: Vec<f64>,
     scale: Vec<f64>,
     clip: Option<f64>,
 }
 
-/// Builds one observation input.
+/// Builds one observation group: its frames, their history and its tensor.
 #[derive(Debug, Clone)]
 pub struct ObservationBuilder {
     terms: Vec<TermPlan>,
@@ -36,6 +55,8 @@ pub struct ObservationBuilder {
     next: usize,
     /// Frames written since reset.
     written: usize,
+    /// Policy steps since reset (the push phase).
+    steps: u64,
     /// The assembled tensor.
     tensor: Vec<f32>,
     /// Scratch for the newest frame.
@@ -63,6 +84,7 @@ impl ObservationBuilder {
                 let dim = t.source.dim(spec);
                 TermPlan {
                     source: t.source,
+                    offset: (0..dim).map(|i| t.offset.get(i)).collect(),
                     scale: (0..dim).map(|i| t.scale.get(i)).collect(),
                     clip: t.clip,
                 }
@@ -76,6 +98,7 @@ impl ObservationBuilder {
             ring: vec![0.0; frame_len * history.length],
             next: 0,
             written: 0,
+            steps: 0,
             tensor: vec![0.0; frame_len * history.length],
             frame: vec![0.0; frame_len],
             observed: spec.observed_joints.clone(),
@@ -84,12 +107,18 @@ impl ObservationBuilder {
         }
     }
 
+    /// A builder for a resolved group of `spec`.
+    pub fn for_group(spec: &PolicySpec, group: &ResolvedGroup) -> ObservationBuilder {
+        ObservationBuilder::new(spec, &group.terms, &group.history)
+    }
+
     /// Forgets the history (new episode).
     pub fn reset(&mut self) {
         self.ring.fill(0.0);
         self.tensor.fill(0.0);
         self.next = 0;
         self.written = 0;
+        self.steps = 0;
     }
 
     /// The tensor of the last build.
@@ -102,8 +131,20 @@ impl ObservationBuilder {
         self.frame_len
     }
 
-    /// Builds this step's frame, pushes it into the history and assembles the tensor.
+    /// Whether the next [`ObservationBuilder::build`] pushes a frame (every `interval` steps
+    /// from the first).
+    pub fn pushes_next(&self) -> bool {
+        self.steps.is_multiple_of(u64::from(self.history.interval))
+    }
+
+    /// One policy step: on a push step builds the frame, pushes it into the history and
+    /// assembles the tensor; in between, the tensor holds the frames of the last push.
     pub fn build(&mut self, input: &StepInput, ctx: &StepContext) -> &[f32] {
+        let push = self.pushes_next();
+        self.steps += 1;
+        if !push {
+            return &self.tensor;
+        }
         let n = self.frame_len;
         let len = self.history.length;
         let mut frame = std::mem::take(&mut self.frame);
@@ -124,7 +165,19 @@ impl ObservationBuilder {
                 HistoryOrder::OldestFirst => (self.next + i) % len,
                 HistoryOrder::NewestFirst => (self.next + len - 1 - i) % len,
             };
-            self.tensor[i * n..(i + 1) * n].copy_from_slice(&self.ring[slot * n..(slot + 1) * n]);
+            let src = &self.ring[slot * n..(slot + 1) * n];
+            match self.history.layout {
+                HistoryLayout::TimeMajor => self.tensor[i * n..(i + 1) * n].copy_from_slice(src),
+                HistoryLayout::TermMajor => {
+                    let mut at = 0;
+                    for t in &self.terms {
+                        let d = t.scale.len();
+                        let dst = at * len + i * d;
+                        self.tensor[dst..dst + d].copy_from_slice(&src[at..at + d]);
+                        at += d;
+                    }
+                }
+            }
         }
         &self.tensor
     }
@@ -135,7 +188,7 @@ impl ObservationBuilder {
         let mut at = 0;
         for t in &self.terms {
             let mut put = |i: usize, v: f64| {
-                let mut x = v * t.scale[i];
+                let mut x = (v + t.offset[i]) * t.scale[i];
                 if let Some(clip) = t.clip {
                     x = x.clamp(-clip, clip);
                 }
@@ -156,6 +209,14 @@ impl ObservationBuilder {
                     for i in 0..3 {
                         put(i, f64::from(s.projected_gravity[i]));
                     }
+                }
+                Source::GravityFromQuaternion => {
+                    let [w, x, y, z] = s.quaternion.map(f64::from);
+                    // v (2w^2 - 1) - 2w (u x v) + 2u (u . v) with v = (0, 0, -1): every product
+                    // of the f32 inputs is exact in f64, the sums round as numpy's do.
+                    put(0, 2.0 * w * y - 2.0 * x * z);
+                    put(1, -2.0 * w * x - 2.0 * y * z);
+                    put(2, -(2.0 * w * w - 1.0) - 2.0 * z * z);
                 }
                 Source::CommandLinVel => {
                     put(0, f64::from(c.vx));
@@ -186,6 +247,25 @@ impl ObservationBuilder {
                 }
                 Source::SinPhase => put(0, (std::f64::consts::TAU * ctx.phase).sin()),
                 Source::CosPhase => put(0, (std::f64::consts::TAU * ctx.phase).cos()),
+                // Sizes and camera names were checked by the policy before the build; absent
+                // (or, defensively, mis-sized) data reads as zeros, as a fresh shared-memory
+                // block does in RPL's released deploy.
+                Source::CamDepth => match input.depth {
+                    Some(d) if d.data.len() == t.scale.len() => {
+                        for (i, v) in d.data.iter().enumerate() {
+                            put(i, f64::from(*v));
+                        }
+                    }
+                    _ => out[at..at + t.scale.len()].fill(0.0),
+                },
+                Source::HeightScan => match input.height_scan {
+                    Some(h) if h.data.len() == t.scale.len() => {
+                        for (i, v) in h.data.iter().enumerate() {
+                            put(i, f64::from(*v));
+                        }
+                    }
+                    _ => out[at..at + t.scale.len()].fill(0.0),
+                },
             }
             at += t.scale.len();
         }
@@ -197,7 +277,9 @@ mod tests {
     use rpl_msgs::rpl_msgs::{LocomotionCommand, RobotState};
 
     use super::*;
-    use crate::spec::{History, HistoryFill, HistoryOrder, PerElement, PolicySpec, Source, Term};
+    use crate::spec::{
+        History, HistoryFill, HistoryLayout, HistoryOrder, PerElement, PolicySpec, Source, Term,
+    };
 
     fn spec() -> PolicySpec {
         let yaml = r#"
@@ -222,12 +304,14 @@ action: {output: a, joints: [0, 1], scale: 1.0}
             Term {
                 name: "q".into(),
                 source: Source::DofPos,
+                offset: PerElement::All(0.0),
                 scale: PerElement::Each(vec![1.0, 10.0]),
                 clip: None,
             },
             Term {
                 name: "vx".into(),
                 source: Source::CommandLinVel,
+                offset: PerElement::All(0.0),
                 scale: PerElement::All(2.0),
                 clip: Some(0.5),
             },
@@ -240,7 +324,7 @@ action: {output: a, joints: [0, 1], scale: 1.0}
         s.q[1] = -0.25;
         let c = LocomotionCommand { vx: 0.1, vy: 1.0, ..LocomotionCommand::default() };
         let u = [0.0f32; 29];
-        let input = StepInput { state: &s, command: &c, upper_ref: &u };
+        let input = StepInput::new(&s, &c, &u);
         b.build(&input, &StepContext { last_action: &[], phase: 0.0 }).to_vec()
     }
 
@@ -255,7 +339,7 @@ action: {output: a, joints: [0, 1], scale: 1.0}
     #[test]
     fn history_oldest_first_starts_from_zeros() {
         let s = spec();
-        let h = History { length: 3, order: HistoryOrder::OldestFirst, fill: HistoryFill::Zeros };
+        let h = History { length: 3, ..History::default() };
         let mut b = ObservationBuilder::new(&s, &terms(), &h);
         let f1 = frame(&mut b, 1.5);
         assert_eq!(&f1[..8], &[0.0; 8]);
@@ -273,8 +357,12 @@ action: {output: a, joints: [0, 1], scale: 1.0}
     #[test]
     fn history_newest_first_and_first_frame_fill() {
         let s = spec();
-        let h =
-            History { length: 3, order: HistoryOrder::NewestFirst, fill: HistoryFill::FirstFrame };
+        let h = History {
+            length: 3,
+            order: HistoryOrder::NewestFirst,
+            fill: HistoryFill::FirstFrame,
+            ..History::default()
+        };
         let mut b = ObservationBuilder::new(&s, &terms(), &h);
         let f1 = frame(&mut b, 1.5);
         assert_eq!([f1[0], f1[4], f1[8]], [1.0, 1.0, 1.0], "filled with the first frame");
@@ -288,18 +376,21 @@ action: {output: a, joints: [0, 1], scale: 1.0}
             Term {
                 name: "b".into(),
                 source: Source::CosPhase,
+                offset: PerElement::All(0.0),
                 scale: PerElement::All(1.0),
                 clip: None,
             },
             Term {
                 name: "B".into(),
                 source: Source::SinPhase,
+                offset: PerElement::All(0.0),
                 scale: PerElement::All(1.0),
                 clip: None,
             },
             Term {
                 name: "a".into(),
                 source: Source::CommandStand,
+                offset: PerElement::All(0.0),
                 scale: PerElement::All(1.0),
                 clip: None,
             },
@@ -309,5 +400,71 @@ action: {output: a, joints: [0, 1], scale: 1.0}
             .map(|t| t.name)
             .collect();
         assert_eq!(names, ["B", "a", "b"]);
+    }
+
+    fn frames(b: &mut ObservationBuilder, n: usize) -> Vec<Vec<f32>> {
+        (0..n).map(|k| frame(b, 1.5 + k as f32)).collect()
+    }
+
+    #[test]
+    fn term_major_keeps_each_terms_history_together() {
+        let s = spec();
+        let tm = History { length: 3, layout: HistoryLayout::TermMajor, ..History::default() };
+        let mut b = ObservationBuilder::new(&s, &terms(), &tm);
+        let mut t =
+            ObservationBuilder::new(&s, &terms(), &History { length: 3, ..History::default() });
+        let f = frames(&mut b, 4);
+        let g = frames(&mut t, 4);
+        // Time-major frame k is [q0, q1, vx, vy]; term-major is [q (3 frames x 2) | v (3 x 2)].
+        let last = &f[3];
+        let time = &g[3];
+        for k in 0..3 {
+            assert_eq!(&last[2 * k..2 * k + 2], &time[4 * k..4 * k + 2], "q of frame {k}");
+            assert_eq!(
+                &last[6 + 2 * k..6 + 2 * k + 2],
+                &time[4 * k + 2..4 * k + 4],
+                "v of frame {k}"
+            );
+        }
+        assert_eq!([last[0], last[2], last[4]], [2.0, 3.0, 4.0], "q0 oldest first");
+        assert_ne!(last, time, "the two layouts differ");
+    }
+
+    #[test]
+    fn an_interval_pushes_every_n_steps_and_holds_in_between() {
+        // RPL's depth: 2 frames, a push every 5 steps from the first: [0, f0] for steps 0-4,
+        // [f0, f5] for steps 5-9, [f5, f10] from step 10.
+        let s = spec();
+        let h = History { length: 2, interval: 5, ..History::default() };
+        let mut b = ObservationBuilder::new(&s, &terms(), &h);
+        let q0 = |o: &[f32], f: usize| o[4 * f];
+        let out = frames(&mut b, 12);
+        for (k, o) in out.iter().enumerate() {
+            let (older, newer) = match k {
+                0..=4 => (0.0, 1.0),
+                5..=9 => (1.0, 6.0),
+                _ => (6.0, 11.0),
+            };
+            assert_eq!((q0(o, 0), q0(o, 1)), (older, newer), "step {k}");
+        }
+        assert!(!b.pushes_next(), "step 12 holds");
+        b.reset();
+        assert!(b.pushes_next());
+        assert_eq!(q0(&frame(&mut b, 8.5), 1), 8.0, "a reset re-phases the pushes");
+    }
+
+    #[test]
+    fn an_offset_is_added_before_the_scale_and_clip() {
+        let s = spec();
+        let t = vec![Term {
+            name: "v".into(),
+            source: Source::CommandLinVel,
+            offset: PerElement::Each(vec![-0.7, 0.0]),
+            scale: PerElement::All(2.0),
+            clip: Some(0.5),
+        }];
+        let mut b = ObservationBuilder::new(&s, &t, &History::default());
+        // vx 0.1, vy 1.0: ((0.1 - 0.7) x 2 -> -1.2 -> -0.5, (1.0 + 0) x 2 -> 2 -> 0.5).
+        assert_eq!(frame(&mut b, 0.0), vec![-0.5, 0.5]);
     }
 }

@@ -2,20 +2,27 @@
 //! mapping, stepped once per control period. Inputs and outputs are checked: a non-finite value
 //! never reaches the model's outputs consumers.
 
-use rpl_msgs::rpl_msgs::DepthObservation;
-
 use crate::{
     PolicyError,
     action::{ActionMapper, Target},
     engine::Engine,
     obs::{ObservationBuilder, StepContext, StepInput},
     spec::MAX_INPUTS,
-    spec::{InputSpec, PolicySpec},
+    spec::{CommandSpec, InputSpec, PolicySpec, Source},
 };
+use rpl_msgs::{rpl_msgs::LocomotionCommand, std_msgs::Header};
 
 enum Feed {
-    Observation(Box<ObservationBuilder>),
-    Recurrent { state: Vec<f32>, output: usize },
+    /// The groups concatenated, in order; `tensor` holds the concatenation (empty when there
+    /// is one group: its own tensor is fed).
+    Observation {
+        groups: Vec<usize>,
+        tensor: Vec<f32>,
+    },
+    Recurrent {
+        state: Vec<f32>,
+        output: usize,
+    },
     Depth(Vec<f32>),
     Dfsv(Vec<f32>),
 }
@@ -24,6 +31,8 @@ enum Feed {
 pub struct Policy {
     spec: PolicySpec,
     engine: Engine,
+    groups: Vec<ObservationBuilder>,
+    group_names: Vec<String>,
     feeds: Vec<Feed>,
     /// Output buffers: 0 = action, then one per recurrent input.
     outputs: Vec<Vec<f32>>,
@@ -35,13 +44,17 @@ impl Policy {
     /// Builds the policy around a loaded engine whose inputs and outputs match `spec`.
     pub fn new(spec: PolicySpec, mut engine: Engine) -> Result<Policy, PolicyError> {
         let mut output_names = vec![spec.action.output.clone()];
+        let (resolved, per_input) = spec.resolve_groups();
+        let groups: Vec<ObservationBuilder> =
+            resolved.iter().map(|g| ObservationBuilder::for_group(&spec, g)).collect();
+        let group_names = resolved.into_iter().map(|g| g.name).collect();
         let mut feeds = Vec::new();
-        for input in &spec.inputs {
+        for (input, group_ids) in spec.inputs.iter().zip(per_input) {
             let numel: usize = input.shape().iter().product();
             feeds.push(match input {
-                InputSpec::Observation { terms, order, history, .. } => {
-                    let terms = PolicySpec::ordered_terms(terms, *order);
-                    Feed::Observation(Box::new(ObservationBuilder::new(&spec, &terms, history)))
+                InputSpec::Observation { .. } => {
+                    let tensor = if group_ids.len() == 1 { Vec::new() } else { vec![0.0; numel] };
+                    Feed::Observation { groups: group_ids, tensor }
                 }
                 InputSpec::Recurrent { from_output, .. } => {
                     output_names.push(from_output.clone());
@@ -75,7 +88,7 @@ impl Policy {
             }
         }
         let mapper = ActionMapper::new(&spec);
-        Ok(Policy { spec, engine, feeds, outputs, mapper, step: 0 })
+        Ok(Policy { spec, engine, groups, group_names, feeds, outputs, mapper, step: 0 })
     }
 
     /// The description.
@@ -85,9 +98,10 @@ impl Policy {
 
     /// Starts an episode: empty histories, zero recurrent state, zero last action.
     pub fn reset(&mut self) {
+        self.groups.iter_mut().for_each(ObservationBuilder::reset);
         for f in &mut self.feeds {
             match f {
-                Feed::Observation(b) => b.reset(),
+                Feed::Observation { tensor, .. } => tensor.fill(0.0),
                 Feed::Recurrent { state, .. } => state.fill(0.0),
                 Feed::Depth(d) | Feed::Dfsv(d) => d.fill(0.0),
             }
@@ -115,31 +129,47 @@ impl Policy {
         }
     }
 
+    /// The tensor of model input `input` (in the spec's input order) as the last step fed it:
+    /// an observation, a depth or DFSV tensor, or the recurrent state of the next step.
+    pub fn last_input(&self, input: usize) -> Option<&[f32]> {
+        Some(match self.feeds.get(input)? {
+            Feed::Observation { groups, tensor } => match groups.as_slice() {
+                [g] => self.groups[*g].tensor(),
+                _ => tensor,
+            },
+            Feed::Recurrent { state, .. } => state,
+            Feed::Depth(d) | Feed::Dfsv(d) => d,
+        })
+    }
+
     /// The observation tensors of the last step, in input order (observation inputs only).
     pub fn last_observation(&self, input: usize) -> Option<&[f32]> {
         match self.feeds.get(input)? {
-            Feed::Observation(b) => Some(b.tensor()),
+            Feed::Observation { .. } => self.last_input(input),
             _ => None,
         }
     }
 
-    /// One control step: observations from `input` (and `depth` for perceptive models), inference,
-    /// targets. Refuses non-finite inputs and outputs without changing any state.
-    pub fn step(
-        &mut self,
-        input: &StepInput,
-        depth: Option<&DepthObservation>,
-    ) -> Result<&[Target], PolicyError> {
+    /// The names of the observation groups, in the order [`Policy::group_tensor`] indexes them.
+    pub fn group_names(&self) -> &[String] {
+        &self.group_names
+    }
+
+    /// The tensor of observation group `g` after the last step.
+    pub fn group_tensor(&self, g: usize) -> Option<&[f32]> {
+        self.groups.get(g).map(ObservationBuilder::tensor)
+    }
+
+    /// One control step: observations from `input` (its depth and height scan for perceptive
+    /// models), inference, targets. Refuses non-finite inputs and outputs; an input that fails
+    /// its checks changes no state.
+    pub fn step(&mut self, input: &StepInput) -> Result<&[Target], PolicyError> {
         check_input(input, &self.spec)?;
-        let phase = self.phase(input.command.mode);
-        // Build into the feeds (histories advance only if the step succeeds: snapshot cheap
-        // state first).
-        let ctx = StepContext { last_action: self.mapper.last_action(), phase };
+        self.check_perception(input)?;
+        let depth = input.depth;
+        // Depth and DFSV tensors first: their checks can still refuse the step.
         for (k, f) in self.feeds.iter_mut().enumerate() {
             match f {
-                Feed::Observation(b) => {
-                    b.build(input, &ctx);
-                }
                 Feed::Depth(buf) | Feed::Dfsv(buf) => {
                     let name = self.spec.inputs[k].name();
                     let d = depth.ok_or_else(|| PolicyError::MissingInput(name.to_string()))?;
@@ -160,7 +190,31 @@ impl Policy {
                     }
                     buf.copy_from_slice(src);
                 }
-                Feed::Recurrent { .. } => {}
+                Feed::Observation { .. } | Feed::Recurrent { .. } => {}
+            }
+        }
+        let phase = self.phase(input.command.mode);
+        let ctx = StepContext { last_action: self.mapper.last_action(), phase };
+        let conditioned;
+        let input = if self.spec.command.is_identity() {
+            input
+        } else {
+            conditioned = condition(&self.spec.command, input.command);
+            &StepInput { command: &conditioned, ..*input }
+        };
+        for g in &mut self.groups {
+            g.build(input, &ctx);
+        }
+        for f in &mut self.feeds {
+            if let Feed::Observation { groups, tensor } = f
+                && groups.len() > 1
+            {
+                let mut at = 0;
+                for &g in groups.iter() {
+                    let t = self.groups[g].tensor();
+                    tensor[at..at + t.len()].copy_from_slice(t);
+                    at += t.len();
+                }
             }
         }
         self.infer(None)?;
@@ -188,7 +242,7 @@ impl Policy {
         let mut slices: [&[f32]; MAX_INPUTS] = [&[]; MAX_INPUTS];
         for (slot, f) in slices.iter_mut().zip(&self.feeds) {
             *slot = match f {
-                Feed::Observation(b) => match external {
+                Feed::Observation { groups, tensor } => match external {
                     Some(ext) => {
                         let o = ext.get(next_external).copied().ok_or_else(|| {
                             PolicyError::BadInput(
@@ -198,7 +252,10 @@ impl Policy {
                         next_external += 1;
                         o
                     }
-                    None => b.tensor(),
+                    None => match groups.as_slice() {
+                        [g] => self.groups[*g].tensor(),
+                        _ => tensor.as_slice(),
+                    },
                 },
                 Feed::Recurrent { state, .. } => state.as_slice(),
                 Feed::Depth(d) | Feed::Dfsv(d) => d.as_slice(),
@@ -219,6 +276,11 @@ impl Policy {
         Ok(())
     }
 
+    /// The targets of the last step.
+    pub fn targets(&self) -> &[Target] {
+        self.mapper.targets()
+    }
+
     /// The raw action of the last step (before its clip).
     pub fn raw_action(&self) -> &[f32] {
         &self.outputs[0]
@@ -227,6 +289,80 @@ impl Policy {
     /// The clipped action of the last step.
     pub fn action(&self) -> &[f32] {
         self.mapper.last_action()
+    }
+}
+
+impl Policy {
+    /// The depth and height scan the terms read: absent is allowed (zeros, as RPL's released
+    /// deploy reads before the first frame; the node decides when absence is stale), present
+    /// must fit the spec and be free of NaN (a height scan's `+inf`, no terrain under a point,
+    /// is clipped by its term).
+    fn check_perception(&self, input: &StepInput) -> Result<(), PolicyError> {
+        if let (Some(p), Some(d)) = (&self.spec.perception, input.depth)
+            && self.spec.uses(Source::CamDepth)
+        {
+            if d.camera_names != p.cameras
+                || d.height as usize != p.height
+                || d.width as usize != p.width
+                || d.data.len() != p.len()
+            {
+                return Err(PolicyError::BadInput(format!(
+                    "depth observation has cameras {:?} of {}x{} ({} values), the policy reads \
+                     {:?} of {}x{}",
+                    d.camera_names,
+                    d.width,
+                    d.height,
+                    d.data.len(),
+                    p.cameras,
+                    p.width,
+                    p.height
+                )));
+            }
+            if let Some(i) = d.data.iter().position(|v| !v.is_finite()) {
+                return Err(PolicyError::NonFinite(format!("depth observation data[{i}]")));
+            }
+        }
+        if let (Some(h), Some(scan)) = (&self.spec.height_scan, input.height_scan)
+            && self.spec.uses(Source::HeightScan)
+        {
+            if scan.x.len() != h.size_x
+                || scan.y.len() != h.size_y
+                || scan.data.len() != h.size_x * h.size_y
+            {
+                return Err(PolicyError::BadInput(format!(
+                    "height scan is {}x{} ({} values), the policy reads {}x{}",
+                    scan.x.len(),
+                    scan.y.len(),
+                    scan.data.len(),
+                    h.size_x,
+                    h.size_y
+                )));
+            }
+            if let Some(i) = scan.data.iter().position(|v| v.is_nan()) {
+                return Err(PolicyError::NonFinite(format!("height scan data[{i}]")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The command as the terms see it: clamped to the ranges, then gated by stand.
+fn condition(c: &CommandSpec, cmd: &LocomotionCommand) -> LocomotionCommand {
+    let clamp = |v: f32, r: Option<[f64; 2]>| match r {
+        Some([lo, hi]) => f64::from(v).clamp(lo, hi) as f32,
+        None => v,
+    };
+    let gate = if c.gate_by_stand { f32::from(cmd.mode) } else { 1.0 };
+    LocomotionCommand {
+        header: Header::default(),
+        vx: clamp(cmd.vx, c.vx) * gate,
+        vy: clamp(cmd.vy, c.vy) * gate,
+        yaw_rate: clamp(cmd.yaw_rate, c.yaw_rate) * gate,
+        mode: cmd.mode,
+        base_height: cmd.base_height,
+        waist_yaw: cmd.waist_yaw,
+        waist_roll: cmd.waist_roll,
+        waist_pitch: cmd.waist_pitch,
     }
 }
 
@@ -244,6 +380,7 @@ fn check_input(input: &StepInput, spec: &PolicySpec) -> Result<(), PolicyError> 
     for (name, v) in [
         ("state.gyroscope", &s.gyroscope[..]),
         ("state.projected_gravity", &s.projected_gravity[..]),
+        ("state.quaternion", &s.quaternion[..]),
     ] {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             return bad(name, i);

@@ -1,6 +1,16 @@
 //! The declarative policy description (`policy:` section of a policy config): what each ONNX
 //! input holds, how the action becomes joint targets, and the PD gains. A new policy is a new
 //! file of this shape, not new code.
+//!
+//! An observation input is one or more **groups** concatenated in the listed order. A group is a
+//! set of terms (listed or ASCII-sorted) making a frame, with its own frame history: its length,
+//! frame order, fill, layout (time-major: whole frames one after another; term-major: each
+//! term's history contiguous) and push interval (a new frame every N policy steps, the held
+//! frames re-emitted in between). Groups are named under `observation_groups` and may feed
+//! several inputs (RPL's `actor_obs` is in both of its inputs); an input may also list its terms
+//! inline (one anonymous group).
+
+use std::collections::BTreeMap;
 
 use rpl_runtime::config::{KeyError, Validate};
 use serde::Deserialize;
@@ -42,6 +52,10 @@ fn one() -> PerElement {
     PerElement::All(1.0)
 }
 
+fn zero() -> PerElement {
+    PerElement::All(0.0)
+}
+
 /// Where an observation term's values come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -50,8 +64,14 @@ pub enum Source {
     LastAction,
     /// Pelvis angular velocity, body frame (IMU gyro), 3.
     BaseAngVel,
-    /// Gravity in the pelvis frame, 3.
+    /// Gravity in the pelvis frame, 3 (the bridge's, from the IMU quaternion).
     ProjectedGravity,
+    /// Gravity in the pelvis frame computed here from the IMU quaternion `(w, u)` with
+    /// holosoma's `quat_rotate_inverse(q, (0, 0, -1)) = v (2 w^2 - 1) - 2 w (u x v) + 2 u (u . v)`
+    /// in f64, 3. Equal to `projected_gravity` for a unit quaternion; for the IMU's f32
+    /// quaternion, which is not exactly unit, the two differ in the last bits (RPL's released
+    /// deploy uses this form).
+    GravityFromQuaternion,
     /// Commanded vx, vy, 2.
     CommandLinVel,
     /// Commanded yaw rate, 1.
@@ -72,6 +92,13 @@ pub enum Source {
     SinPhase,
     /// cos(2 pi phase), 1.
     CosPhase,
+    /// The preprocessed depth images of the latest DepthObservation (`[camera][row][col]`, as
+    /// `perception` describes them); zeros before the first one arrives (as RPL's released
+    /// deploy reads a fresh, zero-filled shared-memory block).
+    CamDepth,
+    /// The latest height scan (`pelvis_z - terrain_z` per point, x-major, `+inf` where no
+    /// terrain is under a point, as `height_scan` describes it); zeros before the first one.
+    HeightScan,
 }
 
 /// One named term of an observation frame.
@@ -82,6 +109,9 @@ pub struct Term {
     pub name: String,
     /// What it holds.
     pub source: Source,
+    /// Added to the value first: `(value + offset) * scale`, then the clip.
+    #[serde(default = "zero")]
+    pub offset: PerElement,
     /// Multiplier, applied before the clip.
     #[serde(default = "one")]
     pub scale: PerElement,
@@ -101,7 +131,7 @@ pub enum TermOrder {
     Sorted,
 }
 
-/// Frame history of an observation input.
+/// Frame history of an observation group.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct History {
@@ -114,16 +144,46 @@ pub struct History {
     /// What fills the history before enough frames exist.
     #[serde(default)]
     pub fill: HistoryFill,
+    /// How the frames are laid out in the tensor.
+    #[serde(default)]
+    pub layout: HistoryLayout,
+    /// A new frame every `interval` policy steps, from the first; the frames held are
+    /// re-emitted in between (RPL's depth: every 5 steps).
+    #[serde(default = "default_interval")]
+    pub interval: u32,
 }
 
 fn default_history() -> usize {
     1
 }
 
+fn default_interval() -> u32 {
+    1
+}
+
 impl Default for History {
     fn default() -> Self {
-        History { length: 1, order: HistoryOrder::default(), fill: HistoryFill::default() }
+        History {
+            length: 1,
+            order: HistoryOrder::default(),
+            fill: HistoryFill::default(),
+            layout: HistoryLayout::default(),
+            interval: 1,
+        }
     }
+}
+
+/// Layout of a history in the tensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HistoryLayout {
+    /// Whole frames one after another: `[frame 0 (term a, term b) | frame 1 (a, b) | ...]`
+    /// (FALCON, RPL's released student: `history_time_major`).
+    #[default]
+    TimeMajor,
+    /// Each term's frames contiguous: `[a 0, a 1, ... | b 0, b 1, ...]` (holosoma's stock
+    /// deploy).
+    TermMajor,
 }
 
 /// Frame order.
@@ -148,24 +208,43 @@ pub enum HistoryFill {
     FirstFrame,
 }
 
+/// A named set of terms with its frame history (`observation_groups.<name>`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroupSpec {
+    /// Terms of a frame.
+    pub terms: Vec<Term>,
+    /// Concatenation order.
+    #[serde(default)]
+    pub order: TermOrder,
+    /// Frame history.
+    #[serde(default)]
+    pub history: History,
+}
+
 /// One ONNX input and what feeds it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum InputSpec {
-    /// Proprioceptive observation frames.
+    /// Observation frames: the named `groups` concatenated in order, or one group given inline
+    /// by `terms`, `order` and `history`.
     Observation {
         /// Input name in the model.
         name: String,
         /// Expected shape (checked against the model at load).
         shape: Vec<usize>,
-        /// Terms of a frame.
+        /// Names of `observation_groups`, concatenated in this order.
+        #[serde(default)]
+        groups: Vec<String>,
+        /// Terms of a frame (an inline group; not with `groups`).
+        #[serde(default)]
         terms: Vec<Term>,
-        /// Concatenation order.
+        /// Concatenation order of the inline terms.
         #[serde(default)]
-        order: TermOrder,
-        /// Frame history.
+        order: Option<TermOrder>,
+        /// Frame history of the inline terms.
         #[serde(default)]
-        history: History,
+        history: Option<History>,
     },
     /// Recurrent state fed back from an output of the previous step (zeros at episode start).
     Recurrent {
@@ -288,6 +367,68 @@ pub struct PhaseSpec {
     pub gated_by_stand: bool,
 }
 
+/// Conditioning of the locomotion command (`policy.command`), applied before any term reads
+/// it: first the ranges, then the stand gate.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct CommandSpec {
+    /// Velocities times the stand/walk flag, so a stance command has zero velocity (holosoma's
+    /// deploy gates the command this way; the terms then see what the policy was trained on).
+    #[serde(default)]
+    pub gate_by_stand: bool,
+    /// `[min, max]` of vx (m/s).
+    #[serde(default)]
+    pub vx: Option<[f64; 2]>,
+    /// `[min, max]` of vy (m/s).
+    #[serde(default)]
+    pub vy: Option<[f64; 2]>,
+    /// `[min, max]` of the yaw rate (rad/s).
+    #[serde(default)]
+    pub yaw_rate: Option<[f64; 2]>,
+}
+
+impl CommandSpec {
+    /// Whether it changes anything.
+    pub fn is_identity(&self) -> bool {
+        !self.gate_by_stand && self.vx.is_none() && self.vy.is_none() && self.yaw_rate.is_none()
+    }
+}
+
+/// The depth images a `cam_depth` term reads from the DepthObservation.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerceptionSpec {
+    /// Camera names in the order the model stacks them (checked against the observation's
+    /// `camera_names`).
+    pub cameras: Vec<String>,
+    /// Rows per image.
+    pub height: usize,
+    /// Columns per image.
+    pub width: usize,
+}
+
+impl PerceptionSpec {
+    /// Values of one observation: cameras x rows x columns.
+    pub fn len(&self) -> usize {
+        self.cameras.len() * self.height * self.width
+    }
+
+    /// Whether it holds no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The grid a `height_scan` term reads from the HeightScan message.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeightScanSpec {
+    /// Points along x.
+    pub size_x: usize,
+    /// Points along y.
+    pub size_y: usize,
+}
+
 /// A whole policy.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -318,6 +459,18 @@ pub struct PolicySpec {
     /// Gait phase, if a term uses it.
     #[serde(default)]
     pub phase: Option<PhaseSpec>,
+    /// The depth images `cam_depth` terms read, if a term uses them.
+    #[serde(default)]
+    pub perception: Option<PerceptionSpec>,
+    /// The height scan `height_scan` terms read, if a term uses it.
+    #[serde(default)]
+    pub height_scan: Option<HeightScanSpec>,
+    /// How the locomotion command is conditioned before the terms read it.
+    #[serde(default)]
+    pub command: CommandSpec,
+    /// Named observation groups (for inputs that list `groups`).
+    #[serde(default)]
+    pub observation_groups: BTreeMap<String, GroupSpec>,
     /// The model's inputs, in any order.
     pub inputs: Vec<InputSpec>,
     /// Action mapping.
@@ -335,7 +488,10 @@ impl Source {
     pub fn dim(self, spec: &PolicySpec) -> usize {
         match self {
             Source::LastAction => spec.action.joints.len(),
-            Source::BaseAngVel | Source::ProjectedGravity | Source::CommandWaistDofs => 3,
+            Source::BaseAngVel
+            | Source::ProjectedGravity
+            | Source::GravityFromQuaternion
+            | Source::CommandWaistDofs => 3,
             Source::CommandLinVel => 2,
             Source::CommandAngVel
             | Source::CommandStand
@@ -344,6 +500,8 @@ impl Source {
             | Source::CosPhase => 1,
             Source::DofPos | Source::DofVel => spec.observed_joints.len(),
             Source::RefUpperDofPos => spec.upper_body_joints.len(),
+            Source::CamDepth => spec.perception.as_ref().map_or(0, PerceptionSpec::len),
+            Source::HeightScan => spec.height_scan.as_ref().map_or(0, |h| h.size_x * h.size_y),
         }
     }
 }
@@ -362,6 +520,110 @@ impl PolicySpec {
     pub fn frame_len(&self, terms: &[Term]) -> usize {
         terms.iter().map(|t| t.source.dim(self)).sum()
     }
+
+    /// Every observation group the inputs use (the named ones in name order, then one per input
+    /// with inline terms, named `inputs[k]`), and for each input (in input order) the indices
+    /// of the groups it concatenates (empty for inputs that are not observations).
+    pub fn resolve_groups(&self) -> (Vec<ResolvedGroup>, Vec<Vec<usize>>) {
+        let mut groups: Vec<ResolvedGroup> = self
+            .observation_groups
+            .iter()
+            .map(|(name, g)| ResolvedGroup {
+                name: name.clone(),
+                terms: g.ordered_terms(),
+                history: g.history.clone(),
+            })
+            .collect();
+        let mut per_input = Vec::with_capacity(self.inputs.len());
+        for (k, input) in self.inputs.iter().enumerate() {
+            per_input.push(match input {
+                InputSpec::Observation { groups: names, terms, order, history, .. } => {
+                    if names.is_empty() {
+                        groups.push(ResolvedGroup {
+                            name: format!("inputs[{k}]"),
+                            terms: Self::ordered_terms(terms, order.unwrap_or_default()),
+                            history: history.clone().unwrap_or_default(),
+                        });
+                        vec![groups.len() - 1]
+                    } else {
+                        names
+                            .iter()
+                            .filter_map(|n| groups.iter().position(|g| &g.name == n))
+                            .collect()
+                    }
+                }
+                _ => Vec::new(),
+            });
+        }
+        (groups, per_input)
+    }
+
+    /// Whether any observation term reads `source`.
+    pub fn uses(&self, source: Source) -> bool {
+        let inline = self.inputs.iter().any(|i| {
+            matches!(i, InputSpec::Observation { terms, .. } if terms.iter().any(|t| t.source == source))
+        });
+        inline
+            || self.observation_groups.values().any(|g| g.terms.iter().any(|t| t.source == source))
+    }
+
+    fn check_group(&self, at: &str, terms: &[Term], history: &History) -> Result<(), KeyError> {
+        let key = |s: &str| format!("{at}.{s}");
+        if terms.is_empty() {
+            return Err(KeyError::new(key("terms"), "must not be empty"));
+        }
+        for (i, term) in terms.iter().enumerate() {
+            let dim = term.source.dim(self);
+            term.scale.check(&key(&format!("terms[{i}].scale")), dim)?;
+            term.offset.check(&key(&format!("terms[{i}].offset")), dim)?;
+            let needs = match term.source {
+                Source::SinPhase | Source::CosPhase if self.phase.is_none() => Some("phase"),
+                Source::CamDepth if self.perception.is_none() => Some("perception"),
+                Source::HeightScan if self.height_scan.is_none() => Some("height_scan"),
+                _ => None,
+            };
+            if let Some(section) = needs {
+                return Err(KeyError::new(
+                    key(&format!("terms[{i}].source")),
+                    format!("needs a `{section}` section"),
+                ));
+            }
+            if term.clip.is_some_and(|c| c.is_nan() || c <= 0.0) {
+                return Err(KeyError::new(key(&format!("terms[{i}].clip")), "must be > 0"));
+            }
+            if terms[..i].iter().any(|t| t.name == term.name) {
+                return Err(KeyError::new(
+                    key(&format!("terms[{i}].name")),
+                    format!("`{}` is listed twice", term.name),
+                ));
+            }
+        }
+        if history.length == 0 {
+            return Err(KeyError::new(key("history.length"), "must be >= 1"));
+        }
+        if history.interval == 0 {
+            return Err(KeyError::new(key("history.interval"), "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+impl GroupSpec {
+    /// The terms in frame order.
+    pub fn ordered_terms(&self) -> Vec<Term> {
+        PolicySpec::ordered_terms(&self.terms, self.order)
+    }
+}
+
+/// An observation group as the policy builds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedGroup {
+    /// Its name under `observation_groups`, or `inputs[k]` for an input's inline terms.
+    pub name: String,
+    /// The terms in frame order.
+    pub terms: Vec<Term>,
+    /// Its history.
+    pub history: History,
 }
 
 fn motor_list(key: &str, v: &[usize]) -> Result<(), KeyError> {
@@ -445,6 +707,17 @@ impl Validate for PolicySpec {
         if self.inputs.len() > MAX_INPUTS {
             return Err(KeyError::new("inputs", format!("at most {MAX_INPUTS} inputs")));
         }
+        for (name, g) in &self.observation_groups {
+            self.check_group(&format!("observation_groups.{name}"), &g.terms, &g.history)?;
+            if !self.inputs.iter().any(
+                |i| matches!(i, InputSpec::Observation { groups, .. } if groups.contains(name)),
+            ) {
+                return Err(KeyError::new(
+                    format!("observation_groups.{name}"),
+                    "is not used by any input",
+                ));
+            }
+        }
         let mut observation_inputs = 0;
         for (k, input) in self.inputs.iter().enumerate() {
             let key = |s: &str| format!("inputs[{k}].{s}");
@@ -454,29 +727,51 @@ impl Validate for PolicySpec {
                     format!("`{}` is listed twice", input.name()),
                 ));
             }
-            if let InputSpec::Observation { terms, order, history, shape, .. } = input {
+            if let InputSpec::Observation { groups, terms, order, history, shape, .. } = input {
                 observation_inputs += 1;
-                if terms.is_empty() {
-                    return Err(KeyError::new(key("terms"), "must not be empty"));
-                }
-                for (i, term) in terms.iter().enumerate() {
-                    let dim = term.source.dim(self);
-                    term.scale.check(&key(&format!("terms[{i}].scale")), dim)?;
-                    let phase = matches!(term.source, Source::SinPhase | Source::CosPhase);
-                    if phase && self.phase.is_none() {
+                let n = match (groups.is_empty(), terms.is_empty()) {
+                    (true, true) => {
+                        return Err(KeyError::new(key("terms"), "needs `terms` or `groups`"));
+                    }
+                    (false, false) => {
                         return Err(KeyError::new(
-                            key(&format!("terms[{i}].source")),
-                            "needs a `phase` section",
+                            key("terms"),
+                            "give either inline `terms` or `groups`, not both",
                         ));
                     }
-                    if term.clip.is_some_and(|c| c.is_nan() || c <= 0.0) {
-                        return Err(KeyError::new(key(&format!("terms[{i}].clip")), "must be > 0"));
+                    (true, false) => {
+                        let h = history.clone().unwrap_or_default();
+                        self.check_group(&format!("inputs[{k}]"), terms, &h)?;
+                        let ordered = Self::ordered_terms(terms, order.unwrap_or_default());
+                        h.length * self.frame_len(&ordered)
                     }
-                }
-                if history.length == 0 {
-                    return Err(KeyError::new(key("history.length"), "must be >= 1"));
-                }
-                let n = history.length * self.frame_len(&Self::ordered_terms(terms, *order));
+                    (false, true) => {
+                        if order.is_some() || history.is_some() {
+                            return Err(KeyError::new(
+                                key(if order.is_some() { "order" } else { "history" }),
+                                "belongs to each group under `observation_groups` when the \
+                                 input lists `groups`",
+                            ));
+                        }
+                        let mut n = 0;
+                        for (i, g) in groups.iter().enumerate() {
+                            let Some(spec) = self.observation_groups.get(g) else {
+                                return Err(KeyError::new(
+                                    key(&format!("groups[{i}]")),
+                                    format!("no group `{g}` under `observation_groups`"),
+                                ));
+                            };
+                            if groups[..i].contains(g) {
+                                return Err(KeyError::new(
+                                    key(&format!("groups[{i}]")),
+                                    format!("`{g}` is listed twice"),
+                                ));
+                            }
+                            n += spec.history.length * self.frame_len(&spec.ordered_terms());
+                        }
+                        n
+                    }
+                };
                 let want: usize = shape.iter().product();
                 if n != want {
                     return Err(KeyError::new(
@@ -488,6 +783,35 @@ impl Validate for PolicySpec {
         }
         if observation_inputs == 0 {
             return Err(KeyError::new("inputs", "needs at least one observation input"));
+        }
+        if let Some(p) = &self.perception {
+            if p.cameras.is_empty() || p.height == 0 || p.width == 0 {
+                return Err(KeyError::new(
+                    "perception",
+                    "needs at least one camera and a non-empty image",
+                ));
+            }
+            if let Some(i) =
+                p.cameras.iter().enumerate().position(|(i, c)| p.cameras[..i].contains(c))
+            {
+                return Err(KeyError::new(format!("perception.cameras[{i}]"), "listed twice"));
+            }
+        }
+        for (key, r) in [
+            ("command.vx", self.command.vx),
+            ("command.vy", self.command.vy),
+            ("command.yaw_rate", self.command.yaw_rate),
+        ] {
+            if let Some([lo, hi]) = r
+                && !(lo.is_finite() && hi.is_finite() && lo <= hi)
+            {
+                return Err(KeyError::new(key, "must be [min, max] with min <= max"));
+            }
+        }
+        if let Some(h) = &self.height_scan
+            && (h.size_x == 0 || h.size_y == 0)
+        {
+            return Err(KeyError::new("height_scan", "size_x and size_y must be >= 1"));
         }
         if let Some(p) = &self.phase
             && !(p.period.is_finite() && p.period > 0.0)

@@ -75,8 +75,8 @@ fn run(
             out.fell |= b.position[2] < 0.4 || tilt > 1.0;
             let state = robot_state(sim.lowstate(), Header::default());
             let u = upper(k as f64 * policy.spec().timing.control_dt);
-            let input = StepInput { state: &state, command: cmd, upper_ref: &u };
-            let targets = policy.step(&input, None).expect("policy step");
+            let input = StepInput::new(&state, cmd, &u);
+            let targets = policy.step(&input).expect("policy step");
             command(&mut lowcmd, targets);
             sim.offer(&lowcmd).expect("good command");
             k += 1;

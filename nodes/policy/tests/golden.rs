@@ -121,9 +121,8 @@ fn falcon_golden(engine: &str) {
         for k in 0..steps {
             let state = state_of(&mut w);
             let upper = arms(case, k as f64 * 0.02);
-            let input =
-                rpl_policy::obs::StepInput { state: &state, command: &cmd, upper_ref: &upper };
-            let targets = p.step(&input, None).expect("step").to_vec();
+            let input = rpl_policy::obs::StepInput::new(&state, &cmd, &upper);
+            let targets = p.step(&input).expect("step").to_vec();
             let o = p.last_observation(0).expect("observation");
             assert_eq!(o.len(), n_obs);
             for (a, b) in o.iter().zip(&obs[k * n_obs..(k + 1) * n_obs]) {
@@ -233,8 +232,8 @@ fn unitree_lstm_observations_and_actions_match_the_reference_at_every_step() {
                 previous[j] = logged[33 + j] as f32;
             }
             from_log.set_last_action(&previous).expect("last action");
-            let input = rpl_policy::obs::StepInput { state: &s, command: &cmd, upper_ref: &upper };
-            from_log.step(&input, None).expect("step");
+            let input = rpl_policy::obs::StepInput::new(&s, &cmd, &upper);
+            from_log.step(&input).expect("step");
             worst_log = worst_log.max(diff(from_log.last_observation(0).expect("obs"), logged));
             // 2. The sim's state along the logged actions.
             while w.steps() < row[0] as u64 {
@@ -242,9 +241,8 @@ fn unitree_lstm_observations_and_actions_match_the_reference_at_every_step() {
             }
             let state = state_of(&mut w);
             from_sim.set_last_action(&previous).expect("last action");
-            let input =
-                rpl_policy::obs::StepInput { state: &state, command: &cmd, upper_ref: &upper };
-            from_sim.step(&input, None).expect("step");
+            let input = rpl_policy::obs::StepInput::new(&state, &cmd, &upper);
+            from_sim.step(&input).expect("step");
             if k < 125 {
                 worst_sim = worst_sim.max(diff(from_sim.last_observation(0).expect("obs"), logged));
             }

@@ -30,8 +30,8 @@ fn step(p: &mut Policy, d: Option<&DepthObservation>) -> Result<Vec<f64>, Policy
     let cmd =
         LocomotionCommand { mode: 1, vx: 0.5, base_height: 0.75, ..LocomotionCommand::default() };
     let u = [0.0f32; 29];
-    let input = StepInput { state: &s, command: &cmd, upper_ref: &u };
-    p.step(&input, d).map(|t| t.iter().map(|t| t.q).collect())
+    let input = StepInput { depth: d, ..StepInput::new(&s, &cmd, &u) };
+    p.step(&input).map(|t| t.iter().map(|t| t.q).collect())
 }
 
 #[test]

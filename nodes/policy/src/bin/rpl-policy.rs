@@ -2,25 +2,31 @@
 //! whole-body model such as FALCON).
 //!
 //! Topics: subscribes the robot state (`node.state_topic`, Control QoS), the locomotion and
-//! upper-body commands (Command QoS) and, for perceptive models, the depth observation (Sensor
-//! QoS); publishes JointTargets on each `node.outputs` topic (Control QoS). It acts on the states
-//! whose tick is `first_tick + k * decimation`, so it runs the same in real time and in sim
-//! lockstep. Faults: a stale or non-finite state, a non-finite model output or a missing depth
-//! observation produce no targets (the bridge's watchdog takes over); a silent locomotion
-//! command decays to stance.
+//! upper-body commands (Command QoS), for perceptive models the depth observation
+//! (`node.perception_topic`, Sensor QoS), for privileged teachers the sim's height scan
+//! (`node.height_scan_topic`, Control QoS), and, when it reads either, the bridge's status
+//! (Latched); publishes JointTargets on each `node.outputs` topic (Control QoS) and, on stale
+//! perception, damping requests on `node.bridge_request_topic` (Command QoS). It acts on the
+//! states whose tick is `first_tick + k * decimation`, so it runs the same in real time and in
+//! sim lockstep. Faults: a stale or non-finite state, a non-finite model output or a missing
+//! depth input produce no targets (the bridge's watchdog takes over); depth or a height scan
+//! older than `node.perception_timeout.stop` withholds the targets and asks an active bridge
+//! for damping; a silent locomotion command decays to stance. `node.dump_inputs` writes every
+//! step's model inputs to an `.npz` when the node stops.
 
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::rpl_msgs::{
-    DepthObservation, JointTargets, LocomotionCommand, RobotState, UpperBodyCommand,
+    BridgeRequest, BridgeStatus, DepthObservation, HeightScan, JointTargets, LocomotionCommand,
+    RobotState, UpperBodyCommand,
 };
 use rpl_policy::{
     PolicyFile,
     node::{NodeCounts, PolicyNode},
 };
-use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Wake};
+use rpl_runtime::{CommonArgs, Publisher, Qos, RplNode, Subscription, Wake};
 
 #[derive(Parser)]
 #[command(name = "rpl-policy", version, about = "run a policy config as a node")]
@@ -50,16 +56,26 @@ fn main() -> anyhow::Result<()> {
         node.subscription::<LocomotionCommand>(&node_cfg.locomotion_topic, Qos::Command)?;
     let mut upper =
         node.subscription::<UpperBodyCommand>(&node_cfg.upper_body_topic, Qos::Command)?;
-    let perceptive = file.policy.inputs.iter().any(|i| {
-        matches!(
-            i,
-            rpl_policy::spec::InputSpec::Depth { .. } | rpl_policy::spec::InputSpec::Dfsv { .. }
-        )
-    });
+    let mut core = PolicyNode::new(policy, node_cfg.clone());
+    let perceptive = core.reads_depth();
+    let privileged = core.reads_height_scan();
     let mut depth = if perceptive {
         Some(node.subscription::<DepthObservation>(&node_cfg.perception_topic, Qos::Sensor)?)
     } else {
         None
+    };
+    let mut scan = if privileged {
+        Some(node.subscription::<HeightScan>(&node_cfg.height_scan_topic, Qos::Control)?)
+    } else {
+        None
+    };
+    let (mut status, mut request) = if perceptive || privileged {
+        (
+            Some(node.subscription::<BridgeStatus>(&node_cfg.bridge_status_topic, Qos::Latched)?),
+            Some(node.publisher::<BridgeRequest>(&node_cfg.bridge_request_topic, Qos::Command)?),
+        )
+    } else {
+        (None, None)
     };
     let mut pubs: Vec<Publisher<JointTargets>> = node_cfg
         .outputs
@@ -73,14 +89,19 @@ fn main() -> anyhow::Result<()> {
     if let Some(d) = depth.as_mut() {
         waiter.register(d)?;
     }
+    if let Some(h) = scan.as_mut() {
+        waiter.register(h)?;
+    }
+    if let Some(s) = status.as_mut() {
+        waiter.register(s)?;
+    }
     let wait_commands = node_cfg.lockstep.wait_for_commands;
     let wait_timeout = Duration::from_secs_f64(node_cfg.lockstep.timeout);
-    let mut command_waits_timed_out = 0u64;
-    let mut core = PolicyNode::new(policy, node_cfg);
-    tracing::info!(policy = %file.policy.name, perceptive, "policy node running");
+    let mut waits = Waits::default();
+    tracing::info!(policy = %file.policy.name, perceptive, privileged, "policy node running");
     'main: loop {
         let failed = pubs.iter().map(Publisher::failed).sum();
-        let counters = counters(&core.counts(), failed, command_waits_timed_out);
+        let counters = counters(&core.counts(), failed, &waits);
         if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {
             break;
         }
@@ -95,20 +116,25 @@ fn main() -> anyhow::Result<()> {
                 tracing::warn!(error = %e, "upper-body command refused");
             }
         }
-        if let Some(d) = depth.as_mut()
-            && let Some((obs, _)) = d.take_latest()
-        {
-            core.on_depth(obs);
-        }
+        take_perception(&mut core, &mut depth, &mut scan, &mut status);
         while let Some((s, _)) = state.take() {
-            // Sim lockstep: act only once the commands for this state's time are here.
-            if wait_commands && core.acts_on(s.tick) && !core.commands_cover(s.tick) {
+            // Sim lockstep: act only once the commands (and the perception) for this state's
+            // time are here.
+            let covered = |c: &PolicyNode| {
+                (!wait_commands || c.commands_cover(s.tick)) && c.perception_covers(s.tick)
+            };
+            if core.acts_on(s.tick) && !covered(&core) {
                 let deadline = Instant::now() + wait_timeout;
-                while !core.commands_cover(s.tick) {
+                while !covered(&core) {
                     let left = deadline.saturating_duration_since(Instant::now());
                     if left.is_zero() {
-                        command_waits_timed_out += 1;
-                        tracing::warn!(tick = s.tick, "no command for this tick in time");
+                        if wait_commands && !core.commands_cover(s.tick) {
+                            waits.commands += 1;
+                            tracing::warn!(tick = s.tick, "no command for this tick in time");
+                        } else {
+                            waits.perception += 1;
+                            tracing::warn!(tick = s.tick, "no perception for this tick in time");
+                        }
                         break;
                     }
                     if node.wait(&mut waiter, Some(left), &[])? == Wake::Shutdown {
@@ -121,6 +147,7 @@ fn main() -> anyhow::Result<()> {
                     while let Some((cmd, _)) = upper.take() {
                         let _ = core.on_upper_body(&cmd);
                     }
+                    take_perception(&mut core, &mut depth, &mut scan, &mut status);
                 }
             }
             let now = node.clock().now();
@@ -137,11 +164,25 @@ fn main() -> anyhow::Result<()> {
                 Ok(None) => {}
                 Err(e) => tracing::warn!(tick = s.tick, error = %e, "no targets for this state"),
             }
+            if let (Some(r), Some(p)) = (core.take_bridge_request(), request.as_mut()) {
+                tracing::error!(reason = %r.reason, "asking the bridge for damping");
+                if let Err(e) = p.publish(r) {
+                    tracing::warn!(error = %e, "damping request not sent");
+                }
+            }
         }
     }
     let c = core.counts();
     let failed = pubs.iter().map(Publisher::failed).sum();
-    node.final_heartbeat("stopped", &counters(&c, failed, command_waits_timed_out));
+    if let (Some(d), Some(cfg)) = (core.dump(), node_cfg.dump_inputs.as_ref()) {
+        match d.write(std::path::Path::new(&cfg.path)) {
+            Ok(()) => {
+                tracing::info!(path = %cfg.path, steps = d.len(), dropped = d.dropped(), "inputs dumped")
+            }
+            Err(e) => tracing::error!(error = %e, "inputs not dumped"),
+        }
+    }
+    node.final_heartbeat("stopped", &counters(&c, failed, &waits));
     tracing::info!(
         states = c.states,
         steps = c.steps,
@@ -152,8 +193,39 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Lockstep waits that ran out.
+#[derive(Default)]
+struct Waits {
+    commands: u64,
+    perception: u64,
+}
+
+/// Hands the newest depth observation, height scan and bridge status to the core.
+fn take_perception(
+    core: &mut PolicyNode,
+    depth: &mut Option<Subscription<DepthObservation>>,
+    scan: &mut Option<Subscription<HeightScan>>,
+    status: &mut Option<Subscription<BridgeStatus>>,
+) {
+    if let Some(d) = depth.as_mut()
+        && let Some((obs, _)) = d.take_latest()
+    {
+        core.on_depth(obs);
+    }
+    if let Some(h) = scan.as_mut()
+        && let Some((s, _)) = h.take_latest()
+    {
+        core.on_height_scan(s);
+    }
+    if let Some(s) = status.as_mut()
+        && let Some((st, _)) = s.take_latest()
+    {
+        core.on_bridge_status(&st);
+    }
+}
+
 /// The heartbeat counters.
-fn counters(c: &NodeCounts, publish_failures: u64, waits: u64) -> [(&'static str, u64); 8] {
+fn counters(c: &NodeCounts, publish_failures: u64, w: &Waits) -> [(&'static str, u64); 12] {
     [
         ("states", c.states),
         ("steps", c.steps),
@@ -162,6 +234,10 @@ fn counters(c: &NodeCounts, publish_failures: u64, waits: u64) -> [(&'static str
         ("bad_commands", c.bad_commands),
         ("decayed_steps", c.decayed_steps),
         ("publish_failures", publish_failures),
-        ("command_waits_timed_out", waits),
+        ("command_waits_timed_out", w.commands),
+        ("perception_waits_timed_out", w.perception),
+        ("stale_perception", c.stale_perception),
+        ("damping_requests", c.damping_requests),
+        ("perception_messages", c.perception_messages),
     ]
 }

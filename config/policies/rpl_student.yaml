@@ -1,0 +1,82 @@
+# RPL's released depth student (github.com/amazon-far/RPL, rpl_sim2sim/models/
+# rpl_holosoma_model_19999.onnx), fed exactly as its Python sim-to-sim feeds it
+# (../shared/reference/rpl-released-contract.md: inputs §3, depth §4, actions and gains §6,
+# commands §7). Download the file into $RPL_MODELS (default: models/ in this clone; README:
+# "Run RPL's released policies"). DFSV is inside the network: the depth preprocessing
+# (config/depth/rpl_front_back.yaml) must not apply it.
+runtime:
+  dds:
+    network: loopback
+node:
+  outputs:
+    - topic: /rpl/action/lower
+      joints: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14]
+    - topic: /rpl/action/upper
+      joints: [15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28]
+  state_timeout: 0.1       # s: an older state is not acted on
+  command_timeout: 0.5     # s without a locomotion command before it decays ...
+  command_decay: 1.0       # ... over this long to stance at zero velocity
+  perception_timeout:      # s since the newest depth observation (or since the first state)
+    warn: 0.3
+    stop: 0.5              # then no targets, and damping if the bridge applies them
+policy:
+  name: rpl_student
+  model: "{models}/rpl_holosoma_model_19999.onnx"
+  engine: auto             # native where it runs every operator, else tract (logged at start)
+  timing:
+    control_dt: 0.02       # 50 Hz (rl_rate 50)
+    decimation: 4          # LowState ticks per policy step (physics dt 0.005)
+  observed_joints: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28]
+  upper_body_joints: [15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28]
+  # _STAND (contract §6.2): the released preset replaces holosoma's stock bent-knee pose.
+  default_pos: [-0.1, 0.0, 0.0, 0.3, -0.2, 0.0, -0.1, 0.0, 0.0, 0.3, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+  joint_limits:   # the MJCF joint ranges (not applied: action.clip_to_limits is off, as released)
+    lower: [-2.5307, -0.5236, -2.7576, -0.087267, -0.87267, -0.2618, -2.5307, -2.9671, -2.7576, -0.087267, -0.87267, -0.2618, -2.618, -0.52, -0.52, -3.0892, -1.5882, -2.618, -1.0472, -1.97222, -1.61443, -1.61443, -3.0892, -2.2515, -2.618, -1.0472, -1.97222, -1.61443, -1.61443]
+    upper: [2.8798, 2.9671, 2.7576, 2.8798, 0.5236, 0.2618, 2.8798, 0.5236, 2.7576, 2.8798, 0.5236, 0.2618, 2.618, 0.52, 0.52, 2.6704, 2.2515, 2.618, 2.0944, 1.97222, 1.61443, 1.61443, 2.6704, 1.5882, 2.618, 2.0944, 1.97222, 1.61443, 1.61443]
+  kp: [100.0, 100.0, 100.0, 150.0, 40.0, 40.0, 100.0, 100.0, 100.0, 150.0, 40.0, 40.0, 200.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0, 40.0]
+  kd: [2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+  command:
+    gate_by_stand: true    # velocity x command_stand: zero in stance (holosoma's deploy)
+  perception:              # what cam_depth reads from /rpl/perception: front first
+    cameras: [front, back]
+    height: 27
+    width: 48
+  observation_groups:
+    actor_obs:             # 115 values a frame, terms in sorted order, 5 frames time-major
+      order: sorted
+      history: {length: 5, order: oldest_first, fill: zeros, layout: time_major}
+      terms:
+        - {name: actions, source: last_action}
+        - {name: base_ang_vel, source: base_ang_vel, scale: 0.25}
+        - {name: command_ang_vel, source: command_ang_vel}
+        - {name: command_base_height, source: command_base_height, scale: 2.0}
+        - {name: command_lin_vel, source: command_lin_vel}
+        - {name: command_stand, source: command_stand}
+        - {name: command_waist_dofs, source: command_waist_dofs}
+        - {name: dof_pos, source: dof_pos}
+        - {name: dof_vel, source: dof_vel, scale: 0.05}
+        - {name: projected_gravity, source: gravity_from_quaternion}
+        - {name: ref_upper_dof_pos, source: ref_upper_dof_pos}
+    perception_obs:        # 2 x 27 x 48 a frame, 2 frames, a new one every 5 policy steps
+      history: {length: 2, order: oldest_first, fill: zeros, layout: time_major, interval: 5}
+      terms:
+        - {name: cam_depth, source: cam_depth}
+    command_lin_vel_obs:   # the current (vx, vy): DFSV's input inside the network
+      terms:
+        - {name: command_lin_vel, source: command_lin_vel}
+  inputs:
+    - kind: observation
+      name: actor_obs_lower_body
+      shape: [1, 5761]
+      groups: [actor_obs, perception_obs, command_lin_vel_obs]
+    - kind: observation
+      name: actor_obs_upper_body
+      shape: [1, 575]
+      groups: [actor_obs]
+  action:
+    output: action
+    joints: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28]
+    clip: 100.0
+    scale: 0.25            # q = 0.25 clip(a, +-100) + default, every joint
+    residual_upper: []
+    clip_to_limits: false  # as released (the bridge still clips to the URDF limits)
