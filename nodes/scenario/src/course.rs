@@ -325,8 +325,10 @@ impl CourseRun {
             + self.course.check_period;
         let over = p.position[2] - self.surface(p.position[0], p.position[1]);
         if over.is_nan() || over < self.course.fall_height {
+            let phase = self.phase();
             self.finish(Verdict::Fail(format!(
-                "fell at {t:.2} s: pelvis {over:.2} m over the surface at x {:.2} y {:.2} (limit {})",
+                "fell at {t:.2} s ({phase}): pelvis {over:.2} m over the surface at x {:.2} y {:.2} \
+                 (limit {})",
                 p.position[0], p.position[1], self.course.fall_height
             )));
             return self.command;
