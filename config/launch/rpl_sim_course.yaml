@@ -1,5 +1,5 @@
 # RPL's released depth student on RPL's sim-to-sim course (README: "Run RPL's released
-# policies"): the sim on the course (config/sim/rpl_course.yaml: spawn (0, -2, 0.8), the two
+# policies"): the sim on the course (config/sim/rpl_course.yaml: the start at (0, -2), the two
 # depth cameras at the released MJCF's mounts, 2.5 kg hands), rpl-depth-preprocess as the
 # released image server (config/depth/rpl_front_back.yaml: OpenCV bicubic to 48 x 27, clip,
 # normalise, one frame of delay; no DFSV: it is inside the network), the student

@@ -157,7 +157,8 @@ macro_rules! all_types {
             rpl_msgs::BridgeRequest,
             rpl_msgs::NodeHealth,
             rpl_msgs::HeightScan,
-            rpl_msgs::TaskStatus
+            rpl_msgs::TaskStatus,
+            rpl_msgs::PolicyOutput
         }
     };
 }

@@ -361,6 +361,24 @@ impl TaskStatus {
     pub const STATE_FAIL: u8 = 2;
 }
 
+/// A policy's raw output at one step: its action after the clip, by motor.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PolicyOutput {
+    /// Stamp: when it was computed.
+    pub header: Header,
+    /// Stamp of the RobotState it was computed from.
+    pub state_stamp: Time,
+    /// LowState tick of that state.
+    pub state_tick: u32,
+    /// The policy.
+    pub source: String,
+    /// unitree_hg motor of each action element.
+    pub joint_indices: Vec<u8>,
+    /// Clipped raw action, one per index.
+    pub action: Vec<f32>,
+}
+ros_message!(PolicyOutput, "ros2", "rpl_msgs", "PolicyOutput", [Header, Time]);
+
 #[cfg(test)]
 mod tests {
     use super::*;

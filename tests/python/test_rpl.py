@@ -180,3 +180,39 @@ def test_the_released_student_passes_the_course_forward(tmp_path):
     assert forward_done, (task, out[-3000:])
     # The way back is reported, not required (the issue asks for the forward crossing).
     print(f"rpl_course with the released student: {task['verdict']} ({task['reason']})")
+
+
+def test_two_policy_nodes_walk_exactly_as_one(fixtures, tmp_path):
+    """The paper's two policy nodes (rpl_sim_course_split: the locomotion node publishes the legs
+    and waist and its raw action; the upper-body node computes only the arms' head, observing
+    that action) give the same trajectory, bit for bit, as the one node of rpl_sim_course."""
+    (tmp_path / "scenario.yaml").write_text(SCENARIO)
+    runs = {}
+    for profile in ("rpl_sim_course", "rpl_sim_course_split"):
+        code, summary, out = launch(
+            tmp_path / profile, "--profile", profile, "--scenario", str(tmp_path / "scenario.yaml"),
+            "--duration", "4",
+            "--set", f"policy:policy.model={fixtures / 'rpl_student_fixture.onnx'}",
+            *(["--set", f"upper:policy.model={fixtures / 'rpl_student_fixture.onnx'}"]
+              if profile.endswith("split") else []),
+            "--set", "bridge:bridge.tilt_limit=100.0", bins=release_bin_dir())
+        assert summary["outcome"] == "completed", (summary["failure"], out[-3000:])
+        assert summary["rows"] > 700, summary["rows"]
+        runs[profile] = (tmp_path / profile / "trajectory.csv").read_bytes()
+        if profile.endswith("split"):
+            upper = next(n for n in summary["nodes"] if n["name"] == "upper")
+            assert upper["counters"]["steps"] >= 200 and upper["counters"]["peer_waits_timed_out"] == 0, upper
+    assert runs["rpl_sim_course"] == runs["rpl_sim_course_split"]
+
+
+def test_a_teacher_runs_on_the_height_scan(fixtures, tmp_path):
+    """The teacher's stand-in on the course in lockstep: each step waits for its tick's height
+    scan, and the course says FAIL (random weights fall) with the reason."""
+    code, summary, out = launch(
+        tmp_path / "run", "--profile", "rpl_sim_course_teacher",
+        "--set", f"policy:policy.model={fixtures / 'rpl_teacher_fixture.onnx'}", bins=release_bin_dir())
+    policy = next(n for n in summary["nodes"] if n["name"] == "policy")
+    c = policy["counters"]
+    assert c["steps"] > 10 and c["perception_messages"] >= c["steps"], c
+    assert c["perception_waits_timed_out"] == 0 and c["stale_perception"] == 0, c
+    assert summary["task"]["verdict"] == "FAIL", summary["task"]

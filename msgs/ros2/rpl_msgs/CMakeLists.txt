@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/NodeHealth.msg"
   "msg/HeightScan.msg"
   "msg/TaskStatus.msg"
+  "msg/PolicyOutput.msg"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -8,11 +8,24 @@
 //!   CPUs).
 //! - `auto`: native when the model loads on it, else tract; the choice and the reason are
 //!   logged.
+//!
+//! Binding ([`Engine::bind`], [`Engine::bind_slices`]) fixes the order of the inputs and outputs
+//! and prunes the plan: only what the bound outputs depend on is planned and run. A bound output
+//! may be a slice of a model output (e.g. `action[15..29]`): the slice is followed back through
+//! the nodes that only move it whole (`resolve_slice`: identities, reshapes, a concatenation
+//! one of whose parts holds the whole slice), and the plan computes the tensor it ends on (the
+//! upper-body head of RPL's student, not its lower-body transformer). Where it cannot be
+//! followed exactly, the slice is copied out of the full tensor. An input the pruned plan does
+//! not read need not be bound.
 
-use std::path::Path;
+use std::{ops::Range, path::Path};
 
 use serde::Deserialize;
-use tract_onnx::{prelude::*, tract_hir::infer::Factoid};
+use tract_onnx::{
+    prelude::*,
+    tract_core::ops::{array::TypedConcat, change_axes::AxisOp, identity::Identity},
+    tract_hir::infer::Factoid,
+};
 
 use crate::{PolicyError, native::NativeEngine};
 
@@ -37,8 +50,11 @@ pub struct Engine {
     backend: Backend,
     /// For each bound input (caller order), its model input index.
     input_map: Vec<usize>,
-    /// For each bound output (caller order), its model output index.
-    output_map: Vec<usize>,
+    /// For each bound output (caller order): the plan's value it is read from and the elements
+    /// of that value (flattened) it is.
+    output_map: Vec<(usize, Range<usize>)>,
+    /// For each bound output, how errors name it (`action`, `action[15..29]`).
+    output_labels: Vec<String>,
 }
 
 enum Backend {
@@ -49,8 +65,20 @@ enum Backend {
 struct TractPlan {
     inputs: Vec<(String, Vec<usize>)>,
     outputs: Vec<String>,
+    /// Number of values of each model output.
+    output_lens: Vec<usize>,
+    /// The typed model before optimization, with the file's outputs: what each binding plans
+    /// from.
+    typed: TypedModel,
+    /// The outlets of `typed` the current plan computes (its outputs, in order).
+    outlets: Vec<OutletId>,
+    /// Number of values of each of the plan's outputs.
+    lens: Vec<usize>,
+    /// For each model input, whether the current plan reads it.
+    reads: Vec<bool>,
     state: Option<TypedSimpleState>,
-    /// Input tensors in model order, written in place each step.
+    /// Input tensors in model order, written in place each step (an input the plan does not
+    /// read keeps zeros).
     tensors: Vec<Arc<Tensor>>,
 }
 
@@ -93,6 +121,101 @@ pub(crate) fn input_shape(
     }
 }
 
+/// How a value is made, as far as following a slice of it back is concerned.
+pub(crate) enum Producer<V> {
+    /// The value is `V`'s elements in the same flattened order (another shape at most).
+    View(V),
+    /// The concatenation of `parts` (each a value and its shape) along `axis`.
+    Concat {
+        /// The concatenation axis.
+        axis: usize,
+        /// The parts in order, with their shapes.
+        parts: Vec<(V, Vec<usize>)>,
+    },
+    /// Anything else: the slice is taken from this value.
+    Other,
+}
+
+/// Where elements `range` of the concatenation along `axis` of tensors of `shapes` come from,
+/// when they are one contiguous run of one part: that part and the run's range in it
+/// (flattened). None when the range crosses from one part (or one row of parts) to the next,
+/// is empty, or the shapes do not concatenate.
+pub(crate) fn concat_part(
+    shapes: &[&[usize]],
+    axis: usize,
+    range: &Range<usize>,
+) -> Option<(usize, Range<usize>)> {
+    let first = shapes.first()?;
+    if range.is_empty()
+        || axis >= first.len()
+        || shapes
+            .iter()
+            .any(|s| s.len() != first.len() || (0..s.len()).any(|d| d != axis && s[d] != first[d]))
+    {
+        return None;
+    }
+    // Each outer index (the dimensions before `axis`) holds every part's block in turn.
+    let outer: usize = first[..axis].iter().product();
+    let blocks: Vec<usize> = shapes.iter().map(|s| s[axis..].iter().product()).collect();
+    let row: usize = blocks.iter().sum();
+    if row == 0 || range.end > outer * row {
+        return None;
+    }
+    let o = range.start / row;
+    if (range.end - 1) / row != o {
+        return None;
+    }
+    let at = range.start - o * row;
+    let mut offset = 0;
+    for (i, &b) in blocks.iter().enumerate() {
+        if at >= offset && at + range.len() <= offset + b {
+            let start = o * b + at - offset;
+            return Some((i, start..start + range.len()));
+        }
+        offset += b;
+    }
+    None
+}
+
+/// Follows elements `range` of value `v` back through the producers that only move them whole
+/// (views; a concatenation one part of which holds all of them), as long as they stay one
+/// contiguous run of one value; returns that value and the run's range in it. `producer` tells
+/// how a value is made. Stopping anywhere is correct (the slice is then copied out of that
+/// value), so a malformed cyclic graph stops after [`MAX_HOPS`].
+pub(crate) fn resolve_slice<V>(
+    mut v: V,
+    mut range: Range<usize>,
+    producer: impl Fn(&V) -> Producer<V>,
+) -> (V, Range<usize>) {
+    for _ in 0..MAX_HOPS {
+        match producer(&v) {
+            Producer::View(src) => v = src,
+            Producer::Concat { axis, parts } => {
+                let shapes: Vec<&[usize]> = parts.iter().map(|(_, s)| s.as_slice()).collect();
+                let Some((i, r)) = concat_part(&shapes, axis, &range) else {
+                    return (v, range);
+                };
+                let Some((src, _)) = parts.into_iter().nth(i) else { return (v, range) };
+                (v, range) = (src, r);
+            }
+            Producer::Other => return (v, range),
+        }
+    }
+    (v, range)
+}
+
+/// The most producers [`resolve_slice`] follows.
+const MAX_HOPS: usize = 1 << 16;
+
+/// `name[start..end]`, or `name` for the whole of an output of `len`.
+fn label(name: &str, range: &Range<usize>, len: usize) -> String {
+    if *range == (0..len) {
+        name.to_string()
+    } else {
+        format!("{name}[{}..{}]", range.start, range.end)
+    }
+}
+
 impl Engine {
     /// Loads `path` on tract with every input fixed to its declared f32 shape. An input without
     /// a concrete declared shape takes the one in `shapes` (by name).
@@ -128,6 +251,7 @@ impl Engine {
             backend,
             input_map: Vec::new(),
             output_map: Vec::new(),
+            output_labels: Vec::new(),
         })
     }
 
@@ -173,18 +297,114 @@ impl TractPlan {
                     .unwrap_or_else(|| model.node(o.node).name.clone())
             })
             .collect();
-        let plan = model
-            .into_typed()
-            .and_then(|m| m.into_optimized())
-            .and_then(|m| m.into_runnable())
-            .map_err(|e| model_err(&p, e))?;
+        let typed = model.into_typed().map_err(|e| model_err(&p, e))?;
         let tensors = inputs
             .iter()
             .map(|(_, s)| Tensor::zero::<f32>(s).map(Arc::new))
             .collect::<TractResult<Vec<_>>>()
             .map_err(|e| model_err(&p, e))?;
-        let state = Some(plan.spawn().map_err(|e| model_err(&p, e))?);
-        Ok(TractPlan { inputs, outputs, state, tensors })
+        let mut plan = TractPlan {
+            inputs,
+            outputs,
+            output_lens: Vec::new(),
+            typed,
+            outlets: Vec::new(),
+            lens: Vec::new(),
+            reads: Vec::new(),
+            state: None,
+            tensors,
+        };
+        let all = plan.typed.output_outlets().map_err(|e| model_err(&p, e))?.to_vec();
+        plan.replan(&p, all)?;
+        plan.output_lens = plan.lens.clone();
+        Ok(plan)
+    }
+
+    /// Plans the outlets `outlets` of the typed model (the plan's outputs, in order): tract's
+    /// optimizer drops every node they do not depend on.
+    fn replan(&mut self, path: &str, outlets: Vec<OutletId>) -> Result<(), PolicyError> {
+        let e = |e| model_err(path, e);
+        let runnable = self
+            .typed
+            .clone()
+            .with_output_outlets(&outlets)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(e)?;
+        let model = runnable.model();
+        let mut lens = Vec::with_capacity(outlets.len());
+        for (k, o) in model.output_outlets().map_err(e)?.iter().enumerate() {
+            let fact = model.outlet_fact(*o).map_err(e)?;
+            let len = fact.shape.as_concrete().map(|s| s.iter().product::<usize>());
+            lens.push(len.ok_or_else(|| {
+                model_err(path, format!("plan output {k} has no fixed shape ({fact:?})"))
+            })?);
+        }
+        let ins = model.input_outlets().map_err(e)?;
+        let outs = model.output_outlets().map_err(e)?;
+        let reads = ins
+            .iter()
+            .map(|i| !model.outlet_successors(*i).is_empty() || outs.contains(i))
+            .collect();
+        let state = runnable.spawn().map_err(e)?;
+        for t in &mut self.tensors {
+            let zero = Tensor::zero::<f32>(t.shape()).map_err(e)?;
+            *t = Arc::new(zero);
+        }
+        self.state = Some(state);
+        self.outlets = outlets;
+        self.lens = lens;
+        self.reads = reads;
+        Ok(())
+    }
+
+    /// How the typed model makes the value at `o`, for [`resolve_slice`].
+    fn producer(&self, o: &OutletId) -> Producer<OutletId> {
+        let node = self.typed.node(o.node);
+        let Some(&src) = node.inputs.first() else { return Producer::Other };
+        if o.slot != 0 {
+            return Producer::Other;
+        }
+        if let Some(c) = node.op_as::<TypedConcat>() {
+            let mut parts = Vec::with_capacity(node.inputs.len());
+            for i in &node.inputs {
+                let shape = self.typed.outlet_fact(*i).ok().and_then(|f| f.shape.as_concrete());
+                let Some(shape) = shape else { return Producer::Other };
+                parts.push((*i, shape.to_vec()));
+            }
+            return Producer::Concat { axis: c.axis, parts };
+        }
+        match node.op_as::<AxisOp>() {
+            // Adding or removing a unit axis, or a reshape, keeps the flattened order.
+            Some(AxisOp::Add(_) | AxisOp::Rm(_) | AxisOp::Reshape(..)) => Producer::View(src),
+            Some(AxisOp::Move(..)) => Producer::Other,
+            None if node.op_is::<Identity>() => Producer::View(src),
+            None => Producer::Other,
+        }
+    }
+
+    /// Plans `targets` (model output, elements); returns for each the plan output it is read
+    /// from and its elements there.
+    fn prune(
+        &mut self,
+        path: &str,
+        targets: &[(usize, Range<usize>)],
+    ) -> Result<Vec<(usize, Range<usize>)>, PolicyError> {
+        let outputs = self.typed.output_outlets().map_err(|e| model_err(path, e))?.to_vec();
+        let mut outlets: Vec<OutletId> = Vec::new();
+        let mut map = Vec::with_capacity(targets.len());
+        for (o, range) in targets {
+            let (outlet, r) = resolve_slice(outputs[*o], range.clone(), |v| self.producer(v));
+            let k = outlets.iter().position(|x| *x == outlet).unwrap_or_else(|| {
+                outlets.push(outlet);
+                outlets.len() - 1
+            });
+            map.push((k, r));
+        }
+        if outlets != self.outlets {
+            self.replan(path, outlets)?;
+        }
+        Ok(map)
     }
 }
 
@@ -205,14 +425,61 @@ impl Engine {
         }
     }
 
-    /// Fixes the order in which [`Engine::run`] takes inputs and returns outputs. Every model
-    /// input must be named exactly once; returns one zeroed buffer per output, sized by a trial
-    /// run on zeros.
+    /// Number of values of each model output (flattened), in [`Engine::outputs`] order.
+    pub fn output_lens(&self) -> Vec<usize> {
+        match &self.backend {
+            Backend::Tract(t) => t.output_lens.clone(),
+            Backend::Native(n) => (0..n.outputs().len()).map(|i| n.output_len(i)).collect(),
+        }
+    }
+
+    /// Fixes the order in which [`Engine::run`] takes inputs and returns outputs, whole model
+    /// outputs here: every model input must be named exactly once, even one the outputs do not
+    /// depend on (a policy that feeds a model feeds all of it); only the nodes the outputs
+    /// depend on are planned. Returns one zeroed buffer per output.
     pub fn bind(
         &mut self,
         inputs: &[&str],
         outputs: &[String],
     ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let whole: Vec<(&str, Option<Range<usize>>)> =
+            outputs.iter().map(|o| (o.as_str(), None)).collect();
+        self.bind_with(inputs, &whole, true)
+    }
+
+    /// Fixes the order in which [`Engine::run`] takes inputs and returns outputs, and plans only
+    /// what those outputs need.
+    ///
+    /// Each output is a model output by name, whole (`None`) or elements `start..end` of it
+    /// flattened (batch 1: `action[15..29]` is `("action", Some(15..29))`); its buffer has
+    /// that many values. A slice is followed back through identities, reshapes and a
+    /// concatenation one of whose parts holds all of it, and the plan computes only that part
+    /// (RPL's `action[15..29]`: the upper-body MLP); a slice that cannot be followed exactly
+    /// (one across two parts of a concatenation) is copied out of the whole tensor, which is
+    /// then computed. Every model input the plan reads must be named, once; an input it does
+    /// not read may be left out (tract is fed a kept zero tensor for it). An unknown or repeated input, an
+    /// unknown output, an empty or out-of-range slice and an unnamed input the plan reads are
+    /// errors naming it; after an error the engine is unbound ([`Engine::run`] refuses).
+    /// Returns one zeroed buffer per output, after a trial run on zeros.
+    pub fn bind_slices(
+        &mut self,
+        inputs: &[&str],
+        outputs: &[(&str, Option<Range<usize>>)],
+    ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        self.bind_with(inputs, outputs, false)
+    }
+
+    /// [`Engine::bind_slices`]; with `all_inputs` every model input must be named, as
+    /// [`Engine::bind`] wants.
+    fn bind_with(
+        &mut self,
+        inputs: &[&str],
+        outputs: &[(&str, Option<Range<usize>>)],
+        all_inputs: bool,
+    ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        self.input_map.clear();
+        self.output_map.clear();
+        self.output_labels.clear();
         let model_inputs = self.inputs();
         let mut input_map = Vec::new();
         for name in inputs {
@@ -223,85 +490,154 @@ impl Engine {
                     model_inputs.iter().map(|(n, _)| n).collect::<Vec<_>>()
                 ))
             })?;
+            if input_map.contains(&ix) {
+                return Err(PolicyError::Model(format!(
+                    "{}: input `{name}` is bound twice",
+                    self.path
+                )));
+            }
             input_map.push(ix);
         }
-        if let Some((name, _)) =
-            model_inputs.iter().enumerate().find(|(i, _)| !input_map.contains(i)).map(|(_, x)| x)
+        if all_inputs
+            && let Some((name, _)) = model_inputs
+                .iter()
+                .enumerate()
+                .find(|(i, _)| !input_map.contains(i))
+                .map(|(_, x)| x)
         {
             return Err(PolicyError::Model(format!(
                 "{}: model input `{name}` is not fed by the policy",
                 self.path
             )));
         }
-        let mut output_map = Vec::new();
-        for name in outputs {
-            output_map.push(self.outputs().iter().position(|n| n == name).ok_or_else(|| {
+        let lens = self.output_lens();
+        let mut targets = Vec::with_capacity(outputs.len());
+        let mut labels = Vec::with_capacity(outputs.len());
+        for (name, range) in outputs {
+            let o = self.outputs().iter().position(|n| n == name).ok_or_else(|| {
                 PolicyError::Model(format!(
                     "{}: the model has no output `{name}` (it has {:?})",
                     self.path,
                     self.outputs()
                 ))
-            })?);
+            })?;
+            let range = range.clone().unwrap_or(0..lens[o]);
+            if range.is_empty() || range.end > lens[o] {
+                return Err(PolicyError::Model(format!(
+                    "{}: slice {}..{} of output `{name}` is empty or out of range (it has {} \
+                     values)",
+                    self.path, range.start, range.end, lens[o]
+                )));
+            }
+            labels.push(label(name, &range, lens[o]));
+            targets.push((o, range));
+        }
+        let output_map = match &mut self.backend {
+            Backend::Tract(t) => t.prune(&self.path, &targets)?,
+            Backend::Native(n) => n.prune(&targets)?,
+        };
+        let model_inputs = self.inputs();
+        for (i, (name, _)) in model_inputs.iter().enumerate() {
+            if !input_map.contains(&i) && self.reads_input_ix(i) {
+                return Err(PolicyError::Model(format!(
+                    "{}: model input `{name}` is not fed by the policy (the plan for {} reads it)",
+                    self.path,
+                    labels.join(", ")
+                )));
+            }
         }
         let zeros: Vec<Vec<f32>> =
             input_map.iter().map(|&i| vec![0.0; model_inputs[i].1.iter().product()]).collect();
+        let mut out: Vec<Vec<f32>> = output_map.iter().map(|(_, r)| vec![0.0; r.len()]).collect();
         self.input_map = input_map;
         self.output_map = output_map;
+        self.output_labels = labels;
         let slices: Vec<&[f32]> = zeros.iter().map(Vec::as_slice).collect();
-        let mut out: Vec<Vec<f32>> = vec![Vec::new(); outputs.len()];
-        self.run_into(&slices, &mut out, true)?;
+        if let Err(e) = self.run(&slices, &mut out) {
+            self.input_map.clear();
+            self.output_map.clear();
+            self.output_labels.clear();
+            return Err(e);
+        }
         for o in &mut out {
             o.fill(0.0);
         }
         Ok(out)
     }
 
-    /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order).
-    pub fn run(&mut self, inputs: &[&[f32]], outputs: &mut [Vec<f32>]) -> Result<(), PolicyError> {
-        self.run_into(inputs, outputs, false)
+    /// Whether the bound plan reads model input `name` (false for an unknown name). Before
+    /// the first bind: the plan of every output.
+    pub fn reads_input(&self, name: &str) -> bool {
+        self.inputs().iter().position(|(n, _)| n == name).is_some_and(|i| self.reads_input_ix(i))
     }
 
-    /// One run; `sizing` lets the outputs take the model's sizes (else a size change is an
-    /// error, and nothing allocates).
-    fn run_into(
-        &mut self,
-        inputs: &[&[f32]],
-        outputs: &mut [Vec<f32>],
-        sizing: bool,
-    ) -> Result<(), PolicyError> {
-        fn copy(
-            path: &str,
-            name: &str,
-            src: &[f32],
-            dst: &mut Vec<f32>,
-            sizing: bool,
-        ) -> Result<(), PolicyError> {
-            if sizing {
-                dst.clear();
-                dst.extend_from_slice(src);
-            } else if src.len() != dst.len() {
-                return Err(PolicyError::Model(format!("{path}: output {name} changed size")));
-            } else {
-                dst.copy_from_slice(src);
+    fn reads_input_ix(&self, i: usize) -> bool {
+        match &self.backend {
+            Backend::Tract(t) => t.reads.get(i).copied().unwrap_or(false),
+            Backend::Native(n) => n.reads_input(i),
+        }
+    }
+
+    /// The size of the bound plan (before the first bind: the plan of every output): the
+    /// native engine's steps, or the nodes tract evaluates (its optimized plan's order, inputs
+    /// included, constants not).
+    pub fn plan_size(&self) -> usize {
+        match &self.backend {
+            Backend::Tract(t) => {
+                t.state.as_ref().map_or(0, |s| s.plan().order_without_consts().len())
             }
+            Backend::Native(n) => n.step_count(),
+        }
+    }
+
+    /// Runs one step: `inputs` in bind order, outputs copied into `outputs` (bind order, each
+    /// of the size [`Engine::bind_slices`] returned).
+    pub fn run(&mut self, inputs: &[&[f32]], outputs: &mut [Vec<f32>]) -> Result<(), PolicyError> {
+        if inputs.len() != self.input_map.len() || outputs.len() != self.output_map.len() {
+            return Err(PolicyError::BadInput(format!(
+                "{}: {} inputs and {} outputs for {} bound inputs and {} bound outputs",
+                self.path,
+                inputs.len(),
+                outputs.len(),
+                self.input_map.len(),
+                self.output_map.len()
+            )));
+        }
+        fn copy(path: &str, name: &str, src: &[f32], dst: &mut [f32]) -> Result<(), PolicyError> {
+            if src.len() != dst.len() {
+                return Err(PolicyError::BadInput(format!(
+                    "{path}: the buffer of output `{name}` has {} values, not {}",
+                    dst.len(),
+                    src.len()
+                )));
+            }
+            dst.copy_from_slice(src);
             Ok(())
         }
+        let labels = &self.output_labels;
         match &mut self.backend {
             Backend::Tract(t) => {
                 let result = t.execute(&self.path, &self.input_map, inputs)?;
-                for (k, &o) in self.output_map.iter().enumerate() {
-                    let s = result[o]
+                for (k, (o, r)) in self.output_map.iter().enumerate() {
+                    let s = result[*o]
                         .try_as_plain_ram()
                         .and_then(|r| r.as_slice::<f32>())
                         .map_err(|e| model_err(&self.path, e))?;
-                    copy(&self.path, &t.outputs[o], s, &mut outputs[k], sizing)?;
+                    let s =
+                        s.get(r.clone()).filter(|_| s.len() == t.lens[*o]).ok_or_else(|| {
+                            PolicyError::Model(format!(
+                                "{}: output {} changed size",
+                                self.path, labels[k]
+                            ))
+                        })?;
+                    copy(&self.path, &labels[k], s, &mut outputs[k])?;
                 }
             }
             Backend::Native(n) => {
                 n.set_inputs(&self.input_map, inputs)?;
                 n.run();
-                for (k, &o) in self.output_map.iter().enumerate() {
-                    copy(&self.path, &n.outputs()[o], n.output(o), &mut outputs[k], sizing)?;
+                for (k, (o, r)) in self.output_map.iter().enumerate() {
+                    copy(&self.path, &labels[k], &n.value(*o)[r.clone()], &mut outputs[k])?;
                 }
             }
         }
@@ -331,7 +667,6 @@ impl Engine {
         }
     }
 }
-
 impl TractPlan {
     fn execute(
         &mut self,
@@ -421,5 +756,64 @@ impl TractPlan {
             .collect();
         rows.sort_by(|a, b| b.micros.total_cmp(&a.micros));
         Ok(rows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_range_inside_one_part_of_a_concatenation_maps_into_that_part() {
+        // [1, 29] = [1, 15] ++ [1, 14] on the last axis.
+        let (lower, upper): (&[usize], &[usize]) = (&[1, 15], &[1, 14]);
+        assert_eq!(concat_part(&[lower, upper], 1, &(15..29)), Some((1, 0..14)));
+        assert_eq!(concat_part(&[lower, upper], 1, &(20..22)), Some((1, 5..7)));
+        assert_eq!(concat_part(&[lower, upper], 1, &(0..15)), Some((0, 0..15)));
+        assert_eq!(concat_part(&[lower, upper], 1, &(10..20)), None, "across the parts");
+        assert_eq!(concat_part(&[lower, upper], 1, &(3..3)), None, "empty");
+        assert_eq!(concat_part(&[lower, upper], 1, &(15..30)), None, "past the end");
+        // The only non-unit axis is not the last: [1, 3, 1] ++ [1, 2, 1] on axis 1.
+        assert_eq!(concat_part(&[&[1, 3, 1], &[1, 2, 1]], 1, &(3..5)), Some((1, 0..2)));
+        // Rows of parts: [2, 3] ++ [2, 2] on axis 1 is [a0 | b0 | a1 | b1].
+        let (a, b): (&[usize], &[usize]) = (&[2, 3], &[2, 2]);
+        assert_eq!(concat_part(&[a, b], 1, &(5..8)), Some((0, 3..6)));
+        assert_eq!(concat_part(&[a, b], 1, &(3..5)), Some((1, 0..2)));
+        assert_eq!(concat_part(&[a, b], 1, &(8..10)), Some((1, 2..4)));
+        assert_eq!(concat_part(&[a, b], 1, &(4..6)), None, "from row 0 into row 1");
+        // On the first axis each part is one run: [2, 3] ++ [1, 3].
+        assert_eq!(concat_part(&[&[2, 3], &[1, 3]], 0, &(6..9)), Some((1, 0..3)));
+        // Shapes that do not concatenate on that axis.
+        assert_eq!(concat_part(&[&[2, 3], &[1, 3]], 1, &(0..1)), None);
+        assert_eq!(concat_part(&[&[2, 3], &[2]], 0, &(0..1)), None);
+        assert_eq!(concat_part(&[], 0, &(0..1)), None);
+    }
+
+    /// A toy graph: value ids with their producers.
+    fn toy(v: &u32) -> Producer<u32> {
+        match v {
+            // 0 = Reshape(1); 1 = Concat(2 [1, 4], 3 [1, 6]); 3 = Identity(4);
+            // 4 = Concat(5 [1, 3], 6 [1, 3]); 6 = Concat(7 [1, 1], 8 [1, 2]).
+            0 => Producer::View(1),
+            1 => Producer::Concat { axis: 1, parts: vec![(2, vec![1, 4]), (3, vec![1, 6])] },
+            3 => Producer::View(4),
+            4 => Producer::Concat { axis: 1, parts: vec![(5, vec![1, 3]), (6, vec![1, 3])] },
+            6 => Producer::Concat { axis: 1, parts: vec![(7, vec![1, 1]), (8, vec![1, 2])] },
+            _ => Producer::Other,
+        }
+    }
+
+    #[test]
+    fn a_slice_is_followed_through_views_and_nested_concatenations_while_exact() {
+        assert_eq!(resolve_slice(0, 0..4, toy), (2, 0..4));
+        assert_eq!(resolve_slice(0, 1..3, toy), (2, 1..3));
+        // 4..10 of 0 is all of 3, i.e. of 4; 7..10 is 6, whose 1..3 is 8.
+        assert_eq!(resolve_slice(0, 4..10, toy), (4, 0..6));
+        assert_eq!(resolve_slice(0, 7..10, toy), (6, 0..3));
+        assert_eq!(resolve_slice(0, 8..10, toy), (8, 0..2));
+        assert_eq!(resolve_slice(0, 7..8, toy), (7, 0..1));
+        // Stops where a slice crosses parts, at the concatenation it crosses.
+        assert_eq!(resolve_slice(0, 3..5, toy), (1, 3..5));
+        assert_eq!(resolve_slice(0, 6..8, toy), (4, 2..4));
     }
 }

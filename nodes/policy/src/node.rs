@@ -18,7 +18,7 @@ use rpl_msgs::{
     builtin_interfaces::Time,
     rpl_msgs::{
         BridgeRequest, BridgeStatus, DepthObservation, HeightScan, JointTargets, LocomotionCommand,
-        RobotState, UpperBodyCommand,
+        PolicyOutput, RobotState, UpperBodyCommand,
     },
     std_msgs::Header,
 };
@@ -74,6 +74,14 @@ pub struct NodeConfig {
     /// [`crate::dump`]).
     #[serde(default)]
     pub dump_inputs: Option<DumpConfig>,
+    /// Publishes the clipped raw action of every step here (rpl_msgs/PolicyOutput), e.g. for a
+    /// peer policy that observes it.
+    #[serde(default)]
+    pub action_topic: Option<String>,
+    /// The peer policy's PolicyOutput: the last action of the motors this policy's
+    /// `action.last_action_joints` lists but does not drive.
+    #[serde(default)]
+    pub peer_action_topic: Option<String>,
     /// Targets out, split by motor.
     pub outputs: Vec<OutputTopic>,
     /// A state older than this (s, by its stamp against the node clock) is not acted on.
@@ -153,6 +161,9 @@ pub struct CommandWait {
     /// Wait for the height scan of each state's tick (privileged teachers).
     #[serde(default)]
     pub wait_for_height_scan: bool,
+    /// Wait for the peer policy's output of the previous policy step (`peer_action_topic`).
+    #[serde(default)]
+    pub wait_for_peer_action: bool,
 }
 
 /// The camera timing a lockstep wait for depth assumes (the sim's depth config).
@@ -177,6 +188,7 @@ impl Default for CommandWait {
             timeout: d_wait(),
             perception: None,
             wait_for_height_scan: false,
+            wait_for_peer_action: false,
         }
     }
 }
@@ -291,6 +303,12 @@ impl Validate for NodeConfig {
         if let Some(d) = &self.dump_inputs {
             d.validate().map_err(|e| e.under("dump_inputs"))?;
         }
+        if self.lockstep.wait_for_peer_action && self.peer_action_topic.is_none() {
+            return Err(KeyError::new(
+                "lockstep.wait_for_peer_action",
+                "needs a peer_action_topic",
+            ));
+        }
         if self.outputs.is_empty() {
             return Err(KeyError::new("outputs", "needs at least one output topic"));
         }
@@ -343,6 +361,8 @@ pub struct NodeCounts {
     pub damping_requests: u64,
     /// Depth observations and height scans received.
     pub perception_messages: u64,
+    /// Peer policy outputs refused (malformed or non-finite).
+    pub bad_peer_actions: u64,
 }
 
 /// What the node does with its inputs.
@@ -366,6 +386,9 @@ pub struct PolicyNode {
     request: Option<BridgeRequest>,
     last_request_at: Option<i64>,
     dump: Option<InputDump>,
+    /// The state tick of the peer's newest output.
+    peer_tick: Option<u32>,
+    output: PolicyOutput,
     outputs: Vec<JointTargets>,
     counts: NodeCounts,
     last_tick: Option<u32>,
@@ -426,6 +449,12 @@ impl PolicyNode {
                 .any(|i| matches!(i, InputSpec::Depth { .. } | InputSpec::Dfsv { .. }));
         let reads_scan = spec.uses(Source::HeightScan);
         let dump = config.dump_inputs.as_ref().map(|d| InputDump::new(&policy, d.max_steps));
+        let output = PolicyOutput {
+            source: spec.name.clone(),
+            joint_indices: spec.action.joints.iter().map(|&j| j as u8).collect(),
+            action: vec![0.0; spec.action.joints.len()],
+            ..PolicyOutput::default()
+        };
         PolicyNode {
             policy,
             config,
@@ -443,6 +472,8 @@ impl PolicyNode {
             request: None,
             last_request_at: None,
             dump,
+            peer_tick: None,
+            output,
             outputs,
             counts: NodeCounts::default(),
             last_tick: None,
@@ -548,6 +579,32 @@ impl PolicyNode {
     pub fn on_height_scan(&mut self, scan: HeightScan) {
         self.counts.perception_messages += 1;
         self.height_scan = Some(scan);
+    }
+
+    /// The peer policy's output arrived (`node.peer_action_topic`): its actions become this
+    /// policy's `last_action` for the motors it does not drive. Malformed ones are refused and
+    /// counted.
+    pub fn on_peer_action(&mut self, out: &PolicyOutput) -> Result<(), PolicyError> {
+        if let Err(e) = self.policy.set_peer_action(&out.joint_indices, &out.action) {
+            self.counts.bad_peer_actions += 1;
+            return Err(e);
+        }
+        self.peer_tick = Some(self.peer_tick.map_or(out.state_tick, |t| t.max(out.state_tick)));
+        Ok(())
+    }
+
+    /// Sim lockstep: whether the peer's output of the policy step before `tick` has arrived
+    /// (always true without `lockstep.wait_for_peer_action` and at the first step).
+    pub fn peer_covers(&self, tick: u32) -> bool {
+        let t = &self.policy.spec().timing;
+        !self.config.lockstep.wait_for_peer_action
+            || tick < t.first_tick + t.decimation
+            || self.peer_tick.is_some_and(|p| p + t.decimation >= tick)
+    }
+
+    /// The clipped raw action of the last step, for `node.action_topic`.
+    pub fn policy_output(&self) -> &PolicyOutput {
+        &self.output
     }
 
     /// The bridge reported its state.
@@ -677,6 +734,7 @@ impl PolicyNode {
             self.depth = None;
             self.height_scan = None;
             self.first_state_at = None;
+            self.peer_tick = None;
         }
         self.last_tick = Some(state.tick);
         self.first_state_at.get_or_insert(ns(now));
@@ -718,6 +776,10 @@ impl PolicyNode {
         }
         self.counts.steps += 1;
         self.counts.decayed_steps += u64::from(decayed);
+        self.output.header = Header { stamp: now, frame_id: String::new() };
+        self.output.state_stamp = state.header.stamp;
+        self.output.state_tick = state.tick;
+        self.output.action.copy_from_slice(self.policy.action());
         let stale = age.is_some_and(|a| a > self.config.perception_timeout.stop);
         let late = age.is_some_and(|a| a > self.config.perception_timeout.warn);
         if late && !self.warned {

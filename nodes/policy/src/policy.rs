@@ -37,6 +37,15 @@ pub struct Policy {
     /// Output buffers: 0 = action, then one per recurrent input.
     outputs: Vec<Vec<f32>>,
     mapper: ActionMapper,
+    /// The elements of output 0 that are the action.
+    action_range: std::ops::Range<usize>,
+    /// The `last_action` term's motors, and for each the index into this action (or `None`:
+    /// the peer's).
+    last_action_joints: Vec<(usize, Option<usize>)>,
+    /// The `last_action` term's values (this action's clipped elements and the peer's).
+    last_action: Vec<f32>,
+    /// The peer policy's last action by motor.
+    peer_action: [f32; 29],
     step: u64,
 }
 
@@ -65,12 +74,32 @@ impl Policy {
             });
         }
         let input_names: Vec<&str> = spec.inputs.iter().map(InputSpec::name).collect();
-        let outputs = engine.bind(&input_names, &output_names)?;
-        let action_len = outputs[0].len();
-        if action_len != spec.action.joints.len() {
+        // The action may be a slice of its output: the engine then plans only what the slice
+        // depends on, and model inputs that part does not read need not be fed.
+        let wanted: Vec<(&str, Option<std::ops::Range<usize>>)> = output_names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                let slice =
+                    if k == 0 { spec.action.output_elements.map(|[a, b]| a..b) } else { None };
+                (n.as_str(), slice)
+            })
+            .collect();
+        let outputs = engine.bind_slices(&input_names, &wanted)?;
+        for name in &input_names {
+            if !engine.reads_input(name) {
+                tracing::warn!(
+                    input = name,
+                    "the model does not read this input (for the outputs bound)"
+                );
+            }
+        }
+        let action_range = 0..outputs[0].len();
+        if action_range.len() != spec.action.joints.len() {
             return Err(PolicyError::Model(format!(
-                "output `{}` has {action_len} values but action.joints lists {}",
+                "output `{}` has {} values but action.joints lists {}",
                 spec.action.output,
+                action_range.len(),
                 spec.action.joints.len()
             )));
         }
@@ -88,7 +117,28 @@ impl Policy {
             }
         }
         let mapper = ActionMapper::new(&spec);
-        Ok(Policy { spec, engine, groups, group_names, feeds, outputs, mapper, step: 0 })
+        let a = &spec.action;
+        let last_action_joints: Vec<(usize, Option<usize>)> = a
+            .last_action_joints
+            .as_ref()
+            .unwrap_or(&a.joints)
+            .iter()
+            .map(|&m| (m, a.joints.iter().position(|&j| j == m)))
+            .collect();
+        Ok(Policy {
+            last_action: vec![0.0; last_action_joints.len()],
+            last_action_joints,
+            peer_action: [0.0; 29],
+            action_range,
+            spec,
+            engine,
+            groups,
+            group_names,
+            feeds,
+            outputs,
+            mapper,
+            step: 0,
+        })
     }
 
     /// The description.
@@ -107,6 +157,8 @@ impl Policy {
             }
         }
         self.mapper.reset();
+        self.last_action.fill(0.0);
+        self.peer_action = [0.0; 29];
         self.step = 0;
     }
 
@@ -194,7 +246,11 @@ impl Policy {
             }
         }
         let phase = self.phase(input.command.mode);
-        let ctx = StepContext { last_action: self.mapper.last_action(), phase };
+        let own = self.mapper.last_action();
+        for (v, &(m, i)) in self.last_action.iter_mut().zip(&self.last_action_joints) {
+            *v = i.map_or(self.peer_action[m], |i| own[i]);
+        }
+        let ctx = StepContext { last_action: &self.last_action, phase };
         let conditioned;
         let input = if self.spec.command.is_identity() {
             input
@@ -218,7 +274,7 @@ impl Policy {
             }
         }
         self.infer(None)?;
-        Ok(self.mapper.map(&self.outputs[0], input.upper_ref))
+        Ok(self.mapper.map(&self.outputs[0][self.action_range.clone()], input.upper_ref))
     }
 
     /// Runs the model on given observation tensors (one per observation input, in input order)
@@ -227,8 +283,8 @@ impl Policy {
     pub fn infer_observations(&mut self, observations: &[&[f32]]) -> Result<&[f32], PolicyError> {
         self.infer(Some(observations))?;
         let upper = [0.0f32; 29];
-        self.mapper.map(&self.outputs[0], &upper);
-        Ok(&self.outputs[0])
+        self.mapper.map(&self.outputs[0][self.action_range.clone()], &upper);
+        Ok(&self.outputs[0][self.action_range.clone()])
     }
 
     /// Sets the previous action the next observation reports (e.g. to resume from a recorded
@@ -283,7 +339,32 @@ impl Policy {
 
     /// The raw action of the last step (before its clip).
     pub fn raw_action(&self) -> &[f32] {
-        &self.outputs[0]
+        &self.outputs[0][self.action_range.clone()]
+    }
+
+    /// Sets the peer policy's last action for `motors` (`action[i]` for `motors[i]`): what the
+    /// `last_action` term reports for motors this action does not drive. Refuses mismatched
+    /// lengths, motors outside 0..29 and non-finite values, changing nothing.
+    pub fn set_peer_action(&mut self, motors: &[u8], action: &[f32]) -> Result<(), PolicyError> {
+        if motors.len() != action.len() || motors.iter().any(|&m| usize::from(m) >= 29) {
+            return Err(PolicyError::BadInput(format!(
+                "peer action: {} motors (all < 29 expected) for {} values",
+                motors.len(),
+                action.len()
+            )));
+        }
+        if let Some(i) = action.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFinite(format!("peer action[{i}]")));
+        }
+        for (&m, &a) in motors.iter().zip(action) {
+            self.peer_action[usize::from(m)] = a;
+        }
+        Ok(())
+    }
+
+    /// The `last_action` term's motors, in order.
+    pub fn last_action_joints(&self) -> impl Iterator<Item = usize> + '_ {
+        self.last_action_joints.iter().map(|(m, _)| *m)
     }
 
     /// The clipped action of the last step.

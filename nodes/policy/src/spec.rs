@@ -307,8 +307,19 @@ pub struct Passthrough {
 pub struct ActionSpec {
     /// Output name of the action.
     pub output: String,
+    /// The elements `[start, end)` of the output this policy uses (default: all of it); the
+    /// engine computes only what they depend on where it can (the upper head of a model whose
+    /// output concatenates a lower and an upper head).
+    #[serde(default)]
+    pub output_elements: Option<[usize; 2]>,
     /// Motor index of each action element.
     pub joints: Vec<usize>,
+    /// The motors the `last_action` term reports, in order (default: `joints`). A motor this
+    /// action does not drive reads the last action a peer policy published for it (the node's
+    /// `peer_action_topic`; zeros before the first), as when one model's two heads run as two
+    /// nodes.
+    #[serde(default)]
+    pub last_action_joints: Option<Vec<usize>>,
     /// Symmetric clip of the raw action (before it is stored as the last action).
     #[serde(default)]
     pub clip: Option<f64>,
@@ -487,7 +498,9 @@ impl Source {
     /// Number of values this source contributes.
     pub fn dim(self, spec: &PolicySpec) -> usize {
         match self {
-            Source::LastAction => spec.action.joints.len(),
+            Source::LastAction => {
+                spec.action.last_action_joints.as_ref().map_or(spec.action.joints.len(), Vec::len)
+            }
             Source::BaseAngVel
             | Source::ProjectedGravity
             | Source::GravityFromQuaternion
@@ -680,6 +693,27 @@ impl Validate for PolicySpec {
             }
         }
         self.action.scale.check("action.scale", self.action.joints.len())?;
+        if let Some(j) = &self.action.last_action_joints {
+            motor_list("action.last_action_joints", j)?;
+            if let Some(m) = self.action.joints.iter().find(|m| !j.contains(m)) {
+                return Err(KeyError::new(
+                    "action.last_action_joints",
+                    format!("must list every action joint (motor {m} is missing)"),
+                ));
+            }
+        }
+        if let Some([a, b]) = self.action.output_elements
+            && (a >= b || b - a != self.action.joints.len())
+        {
+            return Err(KeyError::new(
+                "action.output_elements",
+                format!(
+                    "[{a}, {b}) must be a non-empty range of as many elements as action.joints \
+                     ({})",
+                    self.action.joints.len()
+                ),
+            ));
+        }
         if self.action.clip.is_some_and(|c| c.is_nan() || c <= 0.0) {
             return Err(KeyError::new("action.clip", "must be > 0"));
         }

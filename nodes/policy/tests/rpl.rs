@@ -303,3 +303,37 @@ fn in_lockstep_a_state_waits_for_the_last_capture_it_should_see() {
     n.on_depth(depth(1.0, 0.1));
     assert!(n.perception_covers(20) && n.perception_covers(39) && !n.perception_covers(40));
 }
+
+#[test]
+fn the_upper_body_node_computes_the_arms_as_the_whole_model_does() {
+    let Some(model) = common::rpl_fixture(common::RPL_STUDENT) else { return };
+    let mut whole = load("rpl_student.yaml", &model);
+    let mut upper = load("rpl_student_upper.yaml", &model);
+    assert_eq!(
+        upper.spec().inputs.len(),
+        1,
+        "no depth input: the engine plans the upper head only"
+    );
+    let cmd = walk(0.5);
+    for k in 0..12 {
+        let s = state(k);
+        let d = depth(k as f32, k as f64 * 0.02);
+        whole
+            .step(&StepInput { depth: Some(&d), ..StepInput::new(&s, &cmd, &DEFAULT) })
+            .expect("whole");
+        upper.step(&StepInput::new(&s, &cmd, &DEFAULT)).expect("upper");
+        assert_eq!(upper.last_input(0), whole.last_input(1), "step {k}: the same actor_obs");
+        assert_eq!(upper.action(), &whole.action()[15..29], "step {k}: the same arm actions");
+        let (t_upper, t_whole) = (upper.targets(), whole.targets());
+        assert_eq!(t_upper.len(), 14);
+        assert_eq!(t_upper, &t_whole[15..29], "step {k}: the same arm targets");
+        // The locomotion node's PolicyOutput: its legs' and waist's actions.
+        let motors: Vec<u8> = (0..15).collect();
+        upper.set_peer_action(&motors, &whole.action()[..15]).expect("peer action");
+    }
+    assert!(
+        upper.set_peer_action(&[3], &[f32::NAN]).is_err(),
+        "a non-finite peer action is refused"
+    );
+    assert!(upper.set_peer_action(&[30], &[0.0]).is_err(), "and a motor out of range");
+}

@@ -22,7 +22,7 @@ use std::{
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use rpl_msgs::rpl_msgs::{DepthObservation, LocomotionCommand, RobotState};
+use rpl_msgs::rpl_msgs::{DepthObservation, HeightScan, LocomotionCommand, RobotState};
 use rpl_policy::{
     engine::{Engine, EngineKind},
     obs::StepInput,
@@ -102,23 +102,30 @@ fn standing_state() -> RobotState {
     s
 }
 
-fn policy_steps(iters: usize) -> anyhow::Result<()> {
+fn policy_steps(iters: usize, rpl: &[PathBuf]) -> anyhow::Result<()> {
     println!(
         "Policy step (observation + inference + action mapping), one thread, {iters} steps:\n"
     );
     println!("| policy config | engine | p50 us | p99 us |");
     println!("|---|---|---:|---:|");
-    for (name, engine) in [
-        "falcon_g1_29dof.yaml",
-        "falcon_dec_loco_g1_29dof.yaml",
-        "unitree_g1_12dof_lstm.yaml",
-        "student_depth_example.yaml",
-    ]
-    .into_iter()
-    .flat_map(|n| [(n, "tract"), (n, "native")])
-    {
+    // RPL's configs run on the stand-ins of their models (`rpl`: student, teacher).
+    let mut configs: Vec<(&str, Option<&PathBuf>)> = vec![
+        ("falcon_g1_29dof.yaml", None),
+        ("falcon_dec_loco_g1_29dof.yaml", None),
+        ("unitree_g1_12dof_lstm.yaml", None),
+        ("student_depth_example.yaml", None),
+    ];
+    if let [student, teacher] = rpl {
+        configs.push(("rpl_student.yaml", Some(student)));
+        configs.push(("rpl_teacher_stairs_up.yaml", Some(teacher)));
+    }
+    for ((name, model), engine) in configs.into_iter().flat_map(|c| [(c, "tract"), (c, "native")]) {
         let path = repo().join("config/policies").join(name);
-        let mut p = match rpl_policy::load(&path, &[format!("policy.engine={engine}")]) {
+        let mut sets = vec![format!("policy.engine={engine}")];
+        if let Some(m) = model {
+            sets.push(format!("policy.model={}", m.display()));
+        }
+        let mut p = match rpl_policy::load(&path, &sets) {
             Ok((_, p)) => p,
             Err(e) if engine == "native" => {
                 println!("| {name} | native | refused | - |");
@@ -135,14 +142,32 @@ fn policy_steps(iters: usize) -> anyhow::Result<()> {
             ..LocomotionCommand::default()
         };
         let upper = [0.0f32; 29];
+        let cameras = p
+            .spec()
+            .perception
+            .as_ref()
+            .map_or_else(|| vec!["front".to_string(), "rear".to_string()], |c| c.cameras.clone());
         let depth = DepthObservation {
+            camera_names: cameras,
+            height: 27,
+            width: 48,
             dfsv_scales: vec![1.0, 0.2],
             data: (0..2 * 27 * 48).map(|i| (i % 50) as f32 / 50.0).collect(),
             ..DepthObservation::default()
         };
+        let scan = HeightScan {
+            x: vec![0.0; 16],
+            y: vec![0.0; 10],
+            data: (0..160).map(|i| 0.7 + (i % 7) as f32 * 0.02).collect(),
+            ..HeightScan::default()
+        };
         let mut times = Vec::with_capacity(iters);
         for k in 0..iters + 50 {
-            let input = StepInput { depth: Some(&depth), ..StepInput::new(&s, &cmd, &upper) };
+            let input = StepInput {
+                depth: Some(&depth),
+                height_scan: Some(&scan),
+                ..StepInput::new(&s, &cmd, &upper)
+            };
             let t0 = Instant::now();
             p.step(&input)?;
             if k >= 50 {
@@ -411,12 +436,13 @@ fn rpl_fixtures(python: &Path, dir: &Path) -> Vec<PathBuf> {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    if !a.models_only && a.models.is_empty() {
-        policy_steps(a.iters)?;
-    }
     let python = a.python.clone().unwrap_or_else(paths::venv_python);
     let dir = std::env::temp_dir().join(format!("rpl-policy-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
+    let rpl = if a.models.is_empty() { rpl_fixtures(&python, &dir) } else { Vec::new() };
+    if !a.models_only && a.models.is_empty() {
+        policy_steps(a.iters, &rpl)?;
+    }
     let models: Vec<PathBuf> = if a.models.is_empty() {
         let assets = paths::assets_dir();
         let mut m = vec![
@@ -425,7 +451,7 @@ fn main() -> anyhow::Result<()> {
             assets.join("policies/unitree_g1_12dof_lstm/policy.onnx"),
             Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/student_depth.onnx"),
         ];
-        m.extend(rpl_fixtures(&python, &dir));
+        m.extend(rpl.iter().cloned());
         m
     } else {
         a.models.clone()

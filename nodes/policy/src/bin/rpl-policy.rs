@@ -20,7 +20,7 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::rpl_msgs::{
     BridgeRequest, BridgeStatus, DepthObservation, HeightScan, JointTargets, LocomotionCommand,
-    RobotState, UpperBodyCommand,
+    PolicyOutput, RobotState, UpperBodyCommand,
 };
 use rpl_policy::{
     PolicyFile,
@@ -82,8 +82,19 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .map(|o| node.publisher(&o.topic, Qos::Control))
         .collect::<Result<_, _>>()?;
+    let mut peer = match &node_cfg.peer_action_topic {
+        Some(t) => Some(node.subscription::<PolicyOutput>(t, Qos::Control)?),
+        None => None,
+    };
+    let mut action_pub = match &node_cfg.action_topic {
+        Some(t) => Some(node.publisher::<PolicyOutput>(t, Qos::Control)?),
+        None => None,
+    };
     let mut waiter = node.waiter()?;
     waiter.register(&mut state)?;
+    if let Some(p) = peer.as_mut() {
+        waiter.register(p)?;
+    }
     waiter.register(&mut loco)?;
     waiter.register(&mut upper)?;
     if let Some(d) = depth.as_mut() {
@@ -117,11 +128,14 @@ fn main() -> anyhow::Result<()> {
             }
         }
         take_perception(&mut core, &mut depth, &mut scan, &mut status);
+        take_peer(&mut core, &mut peer);
         while let Some((s, _)) = state.take() {
             // Sim lockstep: act only once the commands (and the perception) for this state's
             // time are here.
             let covered = |c: &PolicyNode| {
-                (!wait_commands || c.commands_cover(s.tick)) && c.perception_covers(s.tick)
+                (!wait_commands || c.commands_cover(s.tick))
+                    && c.perception_covers(s.tick)
+                    && c.peer_covers(s.tick)
             };
             if core.acts_on(s.tick) && !covered(&core) {
                 let deadline = Instant::now() + wait_timeout;
@@ -131,6 +145,9 @@ fn main() -> anyhow::Result<()> {
                         if wait_commands && !core.commands_cover(s.tick) {
                             waits.commands += 1;
                             tracing::warn!(tick = s.tick, "no command for this tick in time");
+                        } else if !core.peer_covers(s.tick) {
+                            waits.peer += 1;
+                            tracing::warn!(tick = s.tick, "no peer action for this tick in time");
                         } else {
                             waits.perception += 1;
                             tracing::warn!(tick = s.tick, "no perception for this tick in time");
@@ -148,14 +165,24 @@ fn main() -> anyhow::Result<()> {
                         let _ = core.on_upper_body(&cmd);
                     }
                     take_perception(&mut core, &mut depth, &mut scan, &mut status);
+                    take_peer(&mut core, &mut peer);
                 }
             }
             let now = node.clock().now();
-            match core.on_state(&s, now) {
+            let steps = core.counts().steps;
+            let result = core.on_state(&s, now).map(|m| m.map(<[JointTargets]>::to_vec));
+            // The raw action first: a peer policy waits for it before the bridge moves on.
+            if core.counts().steps > steps
+                && let Some(p) = action_pub.as_mut()
+                && let Err(e) = p.publish(core.policy_output().clone())
+            {
+                tracing::warn!(error = %e, "policy output not sent");
+            }
+            match result {
                 Ok(Some(msgs)) => {
                     for (p, m) in pubs.iter_mut().zip(msgs) {
                         if !m.joint_indices.is_empty()
-                            && let Err(e) = p.publish(m.clone())
+                            && let Err(e) = p.publish(m)
                         {
                             tracing::warn!(error = %e, "targets not sent");
                         }
@@ -198,6 +225,18 @@ fn main() -> anyhow::Result<()> {
 struct Waits {
     commands: u64,
     perception: u64,
+    peer: u64,
+}
+
+/// Hands the peer policy's outputs to the core.
+fn take_peer(core: &mut PolicyNode, peer: &mut Option<Subscription<PolicyOutput>>) {
+    if let Some(p) = peer.as_mut() {
+        while let Some((o, _)) = p.take() {
+            if let Err(e) = core.on_peer_action(&o) {
+                tracing::warn!(error = %e, "peer action refused");
+            }
+        }
+    }
 }
 
 /// Hands the newest depth observation, height scan and bridge status to the core.
@@ -225,7 +264,7 @@ fn take_perception(
 }
 
 /// The heartbeat counters.
-fn counters(c: &NodeCounts, publish_failures: u64, w: &Waits) -> [(&'static str, u64); 12] {
+fn counters(c: &NodeCounts, publish_failures: u64, w: &Waits) -> [(&'static str, u64); 14] {
     [
         ("states", c.states),
         ("steps", c.steps),
@@ -239,5 +278,7 @@ fn counters(c: &NodeCounts, publish_failures: u64, w: &Waits) -> [(&'static str,
         ("stale_perception", c.stale_perception),
         ("damping_requests", c.damping_requests),
         ("perception_messages", c.perception_messages),
+        ("peer_waits_timed_out", w.peer),
+        ("bad_peer_actions", c.bad_peer_actions),
     ]
 }

@@ -46,6 +46,18 @@ impl Item<'_> {
     }
 }
 
+impl Item<'_> {
+    /// The values the item makes.
+    pub(super) fn outputs(&self) -> Vec<&str> {
+        match self {
+            Item::Node(n) => {
+                n.output.iter().filter(|o| !o.is_empty()).map(String::as_str).collect()
+            }
+            Item::Gelu { out, .. } | Item::LayerNorm { out, .. } => vec![out],
+        }
+    }
+}
+
 /// A constant's values and shape (integers as f32), if it is one the decoder reads.
 type Decode<'d> = &'d dyn Fn(&pb::TensorProto) -> Option<(Vec<f32>, Vec<usize>)>;
 

@@ -18,6 +18,14 @@
 //!
 //! Booleans (comparisons, `Where` conditions, `Cast` to bool) live in f32 buffers as 0 and 1.
 //!
+//! Pruning ([`NativeEngine::prune`]): the plan made at load computes every output from every
+//! node; asked for some outputs or slices of them, the engine follows each slice back to the
+//! tensor it is a contiguous part of ([`crate::engine`]'s slice resolution: identities,
+//! reshapes, concatenations) and plans again only the nodes those tensors depend on. The graph
+//! is kept for that (its weights stay in memory next to the packed ones). The steps are the
+//! same as in the plan of every node (same fusions: readers are counted over the whole graph;
+//! see `Source::plan`), so a pruned output has the same bits.
+//!
 //! What it does not do: no dynamic shapes, no integer or f16 tensors at run time (integers only
 //! as constants: shapes, indices, axes), no recurrent operators (the unitree LSTM runs on
 //! tract).
@@ -26,7 +34,7 @@ mod fuse;
 mod kernels;
 mod ops;
 
-use std::{collections::HashMap, path::Path};
+use std::{collections::HashMap, ops::Range, path::Path};
 
 use fuse::Item;
 use kernels::Act;
@@ -37,16 +45,44 @@ use tract_onnx::{
 
 use crate::{
     PolicyError,
-    engine::{NodeTime, input_shape, model_err},
+    engine::{NodeTime, Producer, input_shape, model_err, resolve_slice},
 };
 
 /// A planned model.
 pub struct NativeEngine {
     path: String,
     inputs: Vec<(String, Vec<usize>)>,
-    input_slots: Vec<usize>,
     outputs: Vec<String>,
-    output_slots: Vec<usize>,
+    /// Number of values of each output.
+    output_lens: Vec<usize>,
+    source: Source,
+    plan: Plan,
+}
+
+/// The graph, kept to plan it again for other outputs ([`NativeEngine::prune`]), and what the
+/// plan of every node learnt about it.
+struct Source {
+    graph: pb::GraphProto,
+    opset: i64,
+    model_dir: Option<String>,
+    /// The node that makes each value.
+    producers: HashMap<String, usize>,
+    /// Every value's shape.
+    shapes: HashMap<String, Vec<usize>>,
+    /// The views the plan of every node made: (item, source value, view value), in order.
+    views: Vec<(usize, String, String)>,
+}
+
+/// Steps over buffers sized once, computing some values of the graph.
+struct Plan {
+    /// The values computed, by name.
+    targets: Vec<String>,
+    /// Their buffers.
+    target_slots: Vec<usize>,
+    /// Each model input's buffer.
+    input_slots: Vec<usize>,
+    /// Whether a step or a target reads each model input.
+    reads: Vec<bool>,
     slots: Vec<Vec<f32>>,
     steps: Vec<Step>,
     /// The ONNX node each step comes from (for [`NativeEngine::profile`]).
@@ -349,6 +385,25 @@ impl Step {
         }
     }
 
+    /// The buffers the step reads.
+    fn inputs(&self) -> Vec<usize> {
+        match self {
+            Step::Gemm { a, .. } => vec![*a],
+            Step::Conv { x, .. }
+            | Step::Transpose2 { x, .. }
+            | Step::Gather { x, .. }
+            | Step::Copy { x, .. }
+            | Step::Scalar { x, .. }
+            | Step::Unary { x, .. }
+            | Step::LayerNorm { x, .. }
+            | Step::Softmax { x, .. }
+            | Step::Reduce { x, .. } => vec![*x],
+            Step::BatchMatMul { a, b, .. } | Step::Binary { a, b, .. } => vec![*a, *b],
+            Step::Where { c, a, b, .. } => vec![*c, *a, *b],
+            Step::Concat { parts, .. } => parts.iter().map(|(s, _)| *s).collect(),
+        }
+    }
+
     fn kind(&self) -> &'static str {
         match self {
             Step::Gemm { act: None, .. } => "Gemm",
@@ -526,6 +581,10 @@ struct Planner<'a> {
     gemm_direct: HashMap<String, usize>,
     /// Data-movement steps folded into a later gather (dropped at the end of planning).
     dead: std::collections::HashSet<usize>,
+    /// The item being planned.
+    item: usize,
+    /// The views made: (item, source value, view value).
+    views: Vec<(usize, String, String)>,
 }
 
 /// A node's name, else its first output's.
@@ -802,13 +861,19 @@ impl<'a> Planner<'a> {
         if let Some(&g) = self.gemm_direct.get(src) {
             self.gemm_direct.insert(out.to_string(), g);
         }
-        // A view shares its source's buffer: its readers count as readers of the root.
+        self.count_view(src, out);
+        self.views.push((self.item, src.to_string(), out.to_string()));
+        self.vals.insert(out.to_string(), v);
+    }
+
+    /// A view shares its source's buffer: its readers count as readers of the root (and the
+    /// view itself no longer does).
+    fn count_view(&mut self, src: &str, out: &str) {
         let root = self.root_of(src);
         let u = self.uses.get(out).copied().unwrap_or(0);
         let r = self.uses.entry(root.clone()).or_default();
         *r = (*r + u).saturating_sub(1);
         self.root.insert(out.to_string(), root);
-        self.vals.insert(out.to_string(), v);
     }
 
     fn load_tensor(&self, t: &pb::TensorProto) -> Result<Val, PolicyError> {
@@ -1413,23 +1478,79 @@ fn broadcast(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
         .collect()
 }
 
-impl NativeEngine {
-    /// Loads and plans `path` with every input fixed to its declared shape (or the one in
-    /// `shapes`, by name, for inputs without a concrete declared shape).
-    pub fn load(path: &Path, shapes: &[(&str, &[usize])]) -> Result<NativeEngine, PolicyError> {
-        let p = path.display().to_string();
-        let proto = tract_onnx::onnx().proto_model_for_path(path).map_err(|e| model_err(&p, e))?;
-        let graph = proto.graph.as_ref().ok_or_else(|| model_err(&p, "no graph"))?;
-        let opset = proto
-            .opset_import
-            .iter()
-            .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
-            .map_or(13, |o| o.version);
+/// Which items of the graph a plan covers.
+enum Cover<'v> {
+    /// Every item (the plan made at load), recording the views made.
+    Every,
+    /// Only the items the targets depend on; `views` are those the plan of every item made
+    /// (item, source, view), whose use counting is replayed for the items left out.
+    Needed(&'v [(usize, String, String)]),
+}
+
+/// A plan and what planning learnt about the graph.
+struct Planned {
+    plan: Plan,
+    /// Every value's shape.
+    shapes: HashMap<String, Vec<usize>>,
+    /// The views made: (item, source value, view value), in planning order.
+    views: Vec<(usize, String, String)>,
+}
+
+/// The fixed shapes of the graph's inputs (initializers excluded): declared, else from `shapes`.
+fn graph_inputs(
+    p: &str,
+    graph: &pb::GraphProto,
+    shapes: &[(&str, &[usize])],
+) -> Result<Vec<(String, Vec<usize>)>, PolicyError> {
+    let inits: std::collections::HashSet<&str> =
+        graph.initializer.iter().map(|t| t.name.as_str()).collect();
+    let mut inputs = Vec::new();
+    for vi in graph.input.iter().filter(|i| !inits.contains(i.name.as_str())) {
+        let name = vi.name.clone();
+        let tt = match vi.r#type.as_ref().and_then(|t| t.value.as_ref()) {
+            Some(type_proto::Value::TensorType(t)) => t,
+            _ => return Err(model_err(p, format!("input `{name}` is not a tensor"))),
+        };
+        if tt.elem_type != 1 {
+            return Err(model_err(p, format!("input `{name}` is not f32")));
+        }
+        let declared: Option<Vec<usize>> = tt.shape.as_ref().and_then(|s| {
+            s.dim
+                .iter()
+                .map(|d| match d.value {
+                    Some(dimension::Value::DimValue(v)) if v > 0 => Some(v as usize),
+                    _ => None,
+                })
+                .collect()
+        });
+        let shape = input_shape(p, &name, declared, shapes)?;
+        inputs.push((name, shape));
+    }
+    Ok(inputs)
+}
+
+impl Source {
+    /// Plans the values `targets` (each computed whole) over `inputs`.
+    ///
+    /// With [`Cover::Needed`] only the items the targets depend on are planned, and every
+    /// decision is the one the plan of every item made: the items are the same (patterns are
+    /// recognized on the whole graph), each value's readers are counted over the whole graph,
+    /// and a left-out item that made a view has that view counted as then (a view's readers
+    /// read its source), so a product fuses the same bias and activation either way and the
+    /// plan's steps are the same steps. Last, steps no target depends on are dropped.
+    fn plan(
+        &self,
+        p: &str,
+        inputs: &[(String, Vec<usize>)],
+        targets: &[String],
+        cover: Cover,
+    ) -> Result<Planned, PolicyError> {
+        let graph = &self.graph;
         let graph_outputs: Vec<String> = graph.output.iter().map(|o| o.name.clone()).collect();
         let mut planner = Planner {
-            path: &p,
-            opset,
-            model_dir: path.parent().map(|d| d.display().to_string()),
+            path: p,
+            opset: self.opset,
+            model_dir: self.model_dir.clone(),
             vals: HashMap::new(),
             materialized: HashMap::new(),
             slots: Vec::new(),
@@ -1440,6 +1561,8 @@ impl NativeEngine {
             gemm_of: HashMap::new(),
             gemm_direct: HashMap::new(),
             dead: Default::default(),
+            item: 0,
+            views: Vec::new(),
         };
         let items = fuse::fuse(graph, &graph_outputs, &|t| match planner.load_tensor(t) {
             Ok(Val::Const { data, shape }) => Some((data, shape)),
@@ -1456,49 +1579,45 @@ impl NativeEngine {
         for o in &graph_outputs {
             *planner.uses.entry(o.clone()).or_default() += 1;
         }
+        let keep = match cover {
+            Cover::Every => vec![true; items.len()],
+            Cover::Needed(_) => needed_items(&items, targets),
+        };
         for t in &graph.initializer {
             let v = planner.load_tensor(t)?;
             planner.vals.insert(t.name.clone(), v);
         }
-        let mut inputs = Vec::new();
         let mut input_slots = Vec::new();
-        let inits: std::collections::HashSet<&str> =
-            graph.initializer.iter().map(|t| t.name.as_str()).collect();
-        for vi in graph.input.iter().filter(|i| !inits.contains(i.name.as_str())) {
-            let name = vi.name.clone();
-            let tt = match vi.r#type.as_ref().and_then(|t| t.value.as_ref()) {
-                Some(type_proto::Value::TensorType(t)) => t,
-                _ => return Err(model_err(&p, format!("input `{name}` is not a tensor"))),
-            };
-            if tt.elem_type != 1 {
-                return Err(model_err(&p, format!("input `{name}` is not f32")));
-            }
-            let declared: Option<Vec<usize>> = tt.shape.as_ref().and_then(|s| {
-                s.dim
-                    .iter()
-                    .map(|d| match d.value {
-                        Some(dimension::Value::DimValue(v)) if v > 0 => Some(v as usize),
-                        _ => None,
-                    })
-                    .collect()
-            });
-            let shape = input_shape(&p, &name, declared, shapes)?;
+        for (name, shape) in inputs {
             let slot = planner.new_slot(shape.iter().product());
             planner.vals.insert(name.clone(), Val::Slot { slot, shape: shape.clone() });
-            inputs.push((name, shape));
             input_slots.push(slot);
         }
-        for item in &items {
-            planner.plan_item(item)?;
+        let replay: &[(usize, String, String)] = match cover {
+            Cover::Every => &[],
+            Cover::Needed(v) => v,
+        };
+        let mut next_view = 0;
+        for (i, item) in items.iter().enumerate() {
+            planner.item = i;
+            if keep[i] {
+                planner.plan_item(item)?;
+            }
+            while let Some((at, src, out)) = replay.get(next_view).filter(|v| v.0 <= i) {
+                if *at == i && !keep[i] {
+                    planner.count_view(src, out);
+                }
+                next_view += 1;
+            }
         }
-        let mut output_slots = Vec::new();
-        for o in &graph_outputs {
+        let mut target_slots = Vec::new();
+        for o in targets {
             let v = planner
                 .vals
                 .get(o)
                 .cloned()
-                .ok_or_else(|| model_err(&p, format!("output `{o}` is never computed")))?;
-            output_slots.push(match v {
+                .ok_or_else(|| model_err(p, format!("output `{o}` is never computed")))?;
+            target_slots.push(match v {
                 Val::Slot { slot, .. } => slot,
                 Val::Const { data, .. } => {
                     let s = planner.new_slot(0);
@@ -1506,32 +1625,149 @@ impl NativeEngine {
                     s
                 }
                 Val::Ints { .. } => {
-                    return Err(model_err(&p, format!("output `{o}` is an integer tensor")));
+                    return Err(model_err(p, format!("output `{o}` is an integer tensor")));
                 }
             });
         }
-        let Planner { mut slots, steps, step_names, dead, .. } = planner;
+        let shapes = planner.vals.iter().map(|(k, v)| (k.clone(), v.shape().to_vec())).collect();
+        let Planner { mut slots, steps, step_names, dead, views, .. } = planner;
+        // Backwards from the targets: a step runs when a target depends on what it writes.
+        let mut needed = vec![false; slots.len()];
+        target_slots.iter().for_each(|&s| needed[s] = true);
+        let mut runs = vec![false; steps.len()];
+        for (i, step) in steps.iter().enumerate().rev() {
+            if !dead.contains(&i) && needed[step.out()] {
+                runs[i] = true;
+                step.inputs().into_iter().for_each(|s| needed[s] = true);
+            }
+        }
         let mut kept = Vec::with_capacity(steps.len());
         let mut kept_names = Vec::with_capacity(steps.len());
-        for (i, (step, name)) in steps.into_iter().zip(step_names).enumerate() {
-            if dead.contains(&i) {
-                slots[step.out()] = Vec::new(); // nothing reads it any more
-            } else {
+        for ((step, name), runs) in steps.into_iter().zip(step_names).zip(runs) {
+            if runs {
                 kept.push(step);
                 kept_names.push(name);
             }
         }
-        let (steps, step_names) = (kept, kept_names);
-        Ok(NativeEngine {
-            path: p,
-            inputs,
+        let reads = input_slots.iter().map(|&s| needed[s]).collect();
+        // Nothing reads the rest (an input's buffer stays: it is written each step).
+        for (s, slot) in slots.iter_mut().enumerate() {
+            if !needed[s] && !input_slots.contains(&s) {
+                *slot = Vec::new();
+            }
+        }
+        let plan = Plan {
+            targets: targets.to_vec(),
+            target_slots,
             input_slots,
-            outputs: graph_outputs,
-            output_slots,
+            reads,
             slots,
-            steps,
-            step_names,
-        })
+            steps: kept,
+            step_names: kept_names,
+        };
+        Ok(Planned { plan, shapes, views })
+    }
+
+    /// How value `v` is made, for [`resolve_slice`]: views (identities and reshapes) and
+    /// concatenations are followed.
+    fn producer(&self, v: &String) -> Producer<String> {
+        let Some(node) = self.producers.get(v).and_then(|&i| self.graph.node.get(i)) else {
+            return Producer::Other;
+        };
+        if !(node.domain.is_empty() || node.domain == "ai.onnx") || node.output.first() != Some(v) {
+            return Producer::Other;
+        }
+        match node.op_type.as_str() {
+            "Identity" | "Reshape" | "Flatten" | "Squeeze" | "Unsqueeze" => {
+                match node.input.first().filter(|s| !s.is_empty()) {
+                    Some(src) => Producer::View(src.clone()),
+                    None => Producer::Other,
+                }
+            }
+            "Concat" => {
+                let parts: Option<Vec<(String, Vec<usize>)>> = node
+                    .input
+                    .iter()
+                    .map(|n| self.shapes.get(n).map(|s| (n.clone(), s.clone())))
+                    .collect();
+                let Some(parts) = parts else { return Producer::Other };
+                let rank = parts.first().map_or(0, |(_, s)| s.len());
+                match axis_of(attr_i(node, "axis", 0), rank) {
+                    Some(axis) => Producer::Concat { axis, parts },
+                    None => Producer::Other,
+                }
+            }
+            _ => Producer::Other,
+        }
+    }
+}
+
+/// Which of `items` the values `targets` depend on.
+fn needed_items(items: &[Item], targets: &[String]) -> Vec<bool> {
+    let mut producer: HashMap<&str, usize> = HashMap::new();
+    for (i, item) in items.iter().enumerate() {
+        for o in item.outputs() {
+            producer.insert(o, i);
+        }
+    }
+    let mut keep = vec![false; items.len()];
+    let mut stack: Vec<&str> = targets.iter().map(String::as_str).collect();
+    while let Some(v) = stack.pop() {
+        if let Some(&i) = producer.get(v)
+            && !keep[i]
+        {
+            keep[i] = true;
+            stack.extend(items[i].inputs());
+        }
+    }
+    keep
+}
+
+impl NativeEngine {
+    /// Loads and plans `path` with every input fixed to its declared shape (or the one in
+    /// `shapes`, by name, for inputs without a concrete declared shape). Every node is planned
+    /// (an operator the engine does not support is refused here), and every output computed.
+    pub fn load(path: &Path, shapes: &[(&str, &[usize])]) -> Result<NativeEngine, PolicyError> {
+        let p = path.display().to_string();
+        let proto = tract_onnx::onnx().proto_model_for_path(path).map_err(|e| model_err(&p, e))?;
+        let model_dir = path.parent().map(|d| d.display().to_string());
+        NativeEngine::from_proto(p, proto, model_dir, shapes)
+    }
+
+    /// [`NativeEngine::load`] of a parsed model; `p` names it in errors.
+    fn from_proto(
+        p: String,
+        proto: pb::ModelProto,
+        model_dir: Option<String>,
+        shapes: &[(&str, &[usize])],
+    ) -> Result<NativeEngine, PolicyError> {
+        let opset = proto
+            .opset_import
+            .iter()
+            .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+            .map_or(13, |o| o.version);
+        let graph = proto.graph.ok_or_else(|| model_err(&p, "no graph"))?;
+        let inputs = graph_inputs(&p, &graph, shapes)?;
+        let outputs: Vec<String> = graph.output.iter().map(|o| o.name.clone()).collect();
+        let mut producers = HashMap::new();
+        for (i, n) in graph.node.iter().enumerate() {
+            for o in n.output.iter().filter(|o| !o.is_empty()) {
+                producers.insert(o.clone(), i);
+            }
+        }
+        let mut source = Source {
+            graph,
+            opset,
+            model_dir,
+            producers,
+            shapes: HashMap::new(),
+            views: Vec::new(),
+        };
+        let Planned { plan, shapes, views } = source.plan(&p, &inputs, &outputs, Cover::Every)?;
+        source.shapes = shapes;
+        source.views = views;
+        let output_lens = plan.target_slots.iter().map(|&s| plan.slots[s].len()).collect();
+        Ok(NativeEngine { path: p, inputs, outputs, output_lens, source, plan })
     }
 
     /// The path the model was loaded from.
@@ -1549,14 +1785,67 @@ impl NativeEngine {
         &self.outputs
     }
 
-    /// Number of values of output `i`.
+    /// Number of values of model output `i`.
     pub fn output_len(&self, i: usize) -> usize {
-        self.slots[self.output_slots[i]].len()
+        self.output_lens[i]
+    }
+
+    /// Plans only what `targets` need, each elements `range` (flattened) of model output
+    /// `index`: the range is followed back through identities, reshapes and concatenations
+    /// (`action[15..29]` of `Concat(lower 15, upper 14)` is `upper[0..14]`) and only the nodes
+    /// the values it ends on depend on are planned; the rest of the model is not run. Returns
+    /// for each target the plan value ([`NativeEngine::value`]) it is read from and its range
+    /// there. An unknown output or an empty or out-of-range slice is an error naming it. The
+    /// plan is the same steps as the plan of every node restricted to those the targets need,
+    /// so a target has the same bits either way.
+    pub fn prune(
+        &mut self,
+        targets: &[(usize, Range<usize>)],
+    ) -> Result<Vec<(usize, Range<usize>)>, PolicyError> {
+        let mut values: Vec<String> = Vec::new();
+        let mut map = Vec::with_capacity(targets.len());
+        for (o, range) in targets {
+            let (name, len) = match (self.outputs.get(*o), self.output_lens.get(*o)) {
+                (Some(n), Some(&l)) => (n, l),
+                _ => return Err(model_err(&self.path, format!("the model has no output {o}"))),
+            };
+            if range.is_empty() || range.end > len {
+                return Err(model_err(
+                    &self.path,
+                    format!(
+                        "slice {}..{} of output `{name}` is empty or out of range (it has {len} \
+                         values)",
+                        range.start, range.end
+                    ),
+                ));
+            }
+            let (v, r) = resolve_slice(name.clone(), range.clone(), |v| self.source.producer(v));
+            let k = values.iter().position(|x| *x == v).unwrap_or_else(|| {
+                values.push(v);
+                values.len() - 1
+            });
+            map.push((k, r));
+        }
+        if values != self.plan.targets {
+            let cover = Cover::Needed(&self.source.views);
+            self.plan = self.source.plan(&self.path, &self.inputs, &values, cover)?.plan;
+        }
+        Ok(map)
+    }
+
+    /// Whether the plan reads model input `i` (a step or a target reads its buffer).
+    pub fn reads_input(&self, i: usize) -> bool {
+        self.plan.reads.get(i).copied().unwrap_or(false)
+    }
+
+    /// Number of steps of the plan.
+    pub fn step_count(&self) -> usize {
+        self.plan.steps.len()
     }
 
     /// Writes model input `i`.
     pub fn set_input(&mut self, i: usize, values: &[f32]) -> Result<(), PolicyError> {
-        let dst = &mut self.slots[self.input_slots[i]];
+        let dst = &mut self.plan.slots[self.plan.input_slots[i]];
         if dst.len() != values.len() {
             return Err(PolicyError::BadInput(format!(
                 "input `{}` needs {} values, got {}",
@@ -1586,46 +1875,231 @@ impl NativeEngine {
 
     /// Runs every step.
     pub fn run(&mut self) {
-        for step in &self.steps {
+        let plan = &mut self.plan;
+        for step in &plan.steps {
             let o = step.out();
-            let mut out = std::mem::take(&mut self.slots[o]);
-            step.run(&self.slots, &mut out);
-            self.slots[o] = out;
+            let mut out = std::mem::take(&mut plan.slots[o]);
+            step.run(&plan.slots, &mut out);
+            plan.slots[o] = out;
         }
     }
 
-    /// Output `i` of the last run.
-    pub fn output(&self, i: usize) -> &[f32] {
-        &self.slots[self.output_slots[i]]
+    /// Value `k` of the plan after the last run: after [`NativeEngine::load`] model output
+    /// `k`, after [`NativeEngine::prune`] what it returned `k` for.
+    pub fn value(&self, k: usize) -> &[f32] {
+        &self.plan.slots[self.plan.target_slots[k]]
     }
 
     /// Mean time of each step over `runs` runs (inputs as set), slowest first.
     pub fn profile(&mut self, runs: usize) -> Vec<NodeTime> {
-        let mut total = vec![0.0f64; self.steps.len()];
+        let plan = &mut self.plan;
+        let mut total = vec![0.0f64; plan.steps.len()];
         for _ in 0..runs {
-            for (s, step) in self.steps.iter().enumerate() {
+            for (s, step) in plan.steps.iter().enumerate() {
                 let t0 = std::time::Instant::now();
                 let o = step.out();
-                let mut out = std::mem::take(&mut self.slots[o]);
-                step.run(&self.slots, &mut out);
-                self.slots[o] = out;
+                let mut out = std::mem::take(&mut plan.slots[o]);
+                step.run(&plan.slots, &mut out);
+                plan.slots[o] = out;
                 total[s] += t0.elapsed().as_secs_f64();
             }
         }
-        let mut rows: Vec<NodeTime> = self
+        let mut rows: Vec<NodeTime> = plan
             .steps
             .iter()
-            .zip(&self.step_names)
+            .zip(&plan.step_names)
             .zip(&total)
             .map(|((step, (name, op)), t)| NodeTime {
                 op: step.kind().to_string(),
                 detail: op.clone(),
                 node: name.clone(),
-                output: format!("{} values", self.slots[step.out()].len()),
+                output: format!("{} values", plan.slots[step.out()].len()),
                 micros: t / runs.max(1) as f64 * 1e6,
             })
             .collect();
         rows.sort_by(|a, b| b.micros.total_cmp(&a.micros));
         rows
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tract_onnx::pb::{
+        AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, TensorProto,
+        TensorShapeProto, TypeProto, ValueInfoProto, tensor_shape_proto::Dimension,
+    };
+
+    use super::*;
+
+    fn floats(name: &str, dims: &[i64], seed: f32) -> TensorProto {
+        let n: i64 = dims.iter().product();
+        TensorProto {
+            name: name.into(),
+            dims: dims.to_vec(),
+            data_type: 1,
+            // Values without a short binary expansion, so a changed rounding shows.
+            float_data: (0..n).map(|i| ((i as f32 + seed) * 0.7311).sin() / 3.0).collect(),
+            ..Default::default()
+        }
+    }
+
+    fn ints(name: &str, data: &[i64]) -> TensorProto {
+        TensorProto {
+            name: name.into(),
+            dims: vec![data.len() as i64],
+            data_type: 7,
+            int64_data: data.to_vec(),
+            ..Default::default()
+        }
+    }
+
+    fn node(op: &str, inputs: &[&str], output: &str) -> NodeProto {
+        NodeProto {
+            name: format!("/{output}"),
+            op_type: op.into(),
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: vec![output.into()],
+            ..Default::default()
+        }
+    }
+
+    fn concat(inputs: &[&str], output: &str, axis: i64) -> NodeProto {
+        let axis = AttributeProto { name: "axis".into(), r#type: 2, i: axis, ..Default::default() };
+        NodeProto { attribute: vec![axis], ..node("Concat", inputs, output) }
+    }
+
+    fn value(name: &str, dims: &[i64]) -> ValueInfoProto {
+        let dim = dims
+            .iter()
+            .map(|&d| Dimension {
+                value: Some(dimension::Value::DimValue(d)),
+                ..Default::default()
+            })
+            .collect();
+        let tensor = type_proto::Tensor { elem_type: 1, shape: Some(TensorShapeProto { dim }) };
+        let r#type = Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(tensor)),
+            ..Default::default()
+        });
+        ValueInfoProto { name: name.into(), r#type, ..Default::default() }
+    }
+
+    fn engine(
+        nodes: Vec<NodeProto>,
+        initializer: Vec<TensorProto>,
+        inputs: &[(&str, &[i64])],
+        output: (&str, &[i64]),
+    ) -> NativeEngine {
+        let graph = GraphProto {
+            node: nodes,
+            initializer,
+            input: inputs.iter().map(|(n, d)| value(n, d)).collect(),
+            output: vec![value(output.0, output.1)],
+            ..Default::default()
+        };
+        let model = ModelProto {
+            graph: Some(graph),
+            opset_import: vec![OperatorSetIdProto { domain: String::new(), version: 13 }],
+            ..Default::default()
+        };
+        NativeEngine::from_proto("test.onnx".into(), model, None, &[]).expect("plans")
+    }
+
+    /// Runs `e` on the inputs (model order) and returns each of `map`'s slices.
+    fn run(
+        e: &mut NativeEngine,
+        inputs: &[Vec<f32>],
+        map: &[(usize, Range<usize>)],
+    ) -> Vec<Vec<f32>> {
+        for (i, x) in inputs.iter().enumerate() {
+            e.set_input(i, x).expect("input");
+        }
+        e.run();
+        map.iter().map(|(k, r)| e.value(*k)[r.clone()].to_vec()).collect()
+    }
+
+    /// `y = Concat(Identity(Gemm(a) + d), Gemm(b))`, with a dead reshape of `Gemm(a)` planned
+    /// before the Add: the plan of every node then counts one reader of `Gemm(a)` and folds
+    /// `d` into its bias. A plan of `y[0..4]` leaves the reshape out, and must fold the same
+    /// (a product then the Add would round differently).
+    fn dead_view_model() -> NativeEngine {
+        let nodes = vec![
+            node("Gemm", &["a", "w1", "c1"], "x"),
+            node("Reshape", &["x", "flat"], "unread"),
+            node("Add", &["x", "d"], "r"),
+            node("Gemm", &["b", "w2"], "z"),
+            node("Identity", &["r"], "ri"),
+            concat(&["ri", "z"], "y", 1),
+        ];
+        let inits = vec![
+            floats("w1", &[4, 4], 1.0),
+            floats("c1", &[4], 2.0),
+            floats("d", &[4], 3.0),
+            floats("w2", &[3, 2], 4.0),
+            ints("flat", &[4]),
+        ];
+        engine(nodes, inits, &[("a", &[1, 4]), ("b", &[1, 3])], ("y", &[1, 6]))
+    }
+
+    #[test]
+    fn a_slice_in_one_concatenated_part_plans_only_that_part_with_the_same_fusions() {
+        let inputs = vec![vec![0.3, -1.7, 2.9, 0.45], vec![1.3, -0.2, 0.77]];
+        let mut full = dead_view_model();
+        // Gemm(a) with d in its bias, Gemm(b), the Concat.
+        assert_eq!(full.step_count(), 3);
+        let whole = run(&mut full, &inputs, &[(0, 0..6)]).remove(0);
+        let mut e = dead_view_model();
+        let map = e.prune(&[(0, 0..4)]).expect("prune");
+        assert_eq!(map, [(0, 0..4)]);
+        assert_eq!(e.step_count(), 1, "the Add was not folded into the product as at load");
+        assert!(e.reads_input(0) && !e.reads_input(1));
+        let part = run(&mut e, &inputs, &map).remove(0);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&part), bits(&whole[..4]));
+        // The other part, shifted.
+        let map = e.prune(&[(0, 4..6), (0, 5..6)]).expect("prune");
+        assert_eq!(map, [(0, 0..2), (0, 1..2)]);
+        assert!(!e.reads_input(0) && e.reads_input(1));
+        assert_eq!(e.step_count(), 1);
+        let parts = run(&mut e, &inputs, &map);
+        assert_eq!(bits(&parts[0]), bits(&whole[4..]));
+        assert_eq!(bits(&parts[1]), bits(&whole[5..]));
+        // Across the parts: the whole concatenation, sliced.
+        let map = e.prune(&[(0, 3..5)]).expect("prune");
+        assert_eq!(map, [(0, 3..5)]);
+        assert_eq!(e.step_count(), 3);
+        assert!(e.reads_input(0) && e.reads_input(1));
+        assert_eq!(bits(&run(&mut e, &inputs, &map)[0]), bits(&whole[3..5]));
+        // Out of range, empty, unknown.
+        for (o, r) in [(0, 4..7), (0, 2..2), (1, 0..1)] {
+            let m = e.prune(&[(o, r.clone())]).expect_err("refused").to_string();
+            assert!(m.contains("test.onnx") && (m.contains(&format!("{r:?}")) || o == 1), "{m}");
+        }
+    }
+
+    #[test]
+    fn a_slice_within_one_row_of_a_concatenation_on_a_middle_axis_is_followed() {
+        // y [2, 5] = Concat(Relu(a) [2, 3], Neg(b) [2, 2], axis 1): row i is
+        // [relu(a[i]) | -b[i]], so y[5..8] is relu(a)[3..6] and y[8..10] is -b[2..4].
+        let nodes = vec![
+            node("Relu", &["a"], "ra"),
+            node("Flatten", &["b"], "fb"),
+            node("Neg", &["fb"], "nb"),
+            concat(&["ra", "nb"], "y", -1),
+        ];
+        let mut e = engine(nodes, vec![], &[("a", &[2, 3]), ("b", &[2, 2])], ("y", &[2, 5]));
+        let inputs = vec![vec![1.0, -2.0, 3.0, -4.0, 5.0, 6.0], vec![7.0, 8.0, 9.0, 10.0]];
+        let whole = run(&mut e, &inputs, &[(0, 0..10)]).remove(0);
+        assert_eq!(whole, [1.0, 0.0, 3.0, -7.0, -8.0, 0.0, 5.0, 6.0, -9.0, -10.0]);
+        let map = e.prune(&[(0, 5..8), (0, 8..10), (0, 9..10)]).expect("prune");
+        assert_eq!(map, [(0, 3..6), (1, 2..4), (1, 3..4)]);
+        assert_eq!(e.step_count(), 2);
+        let parts = run(&mut e, &inputs, &map);
+        assert_eq!(parts, [&whole[5..8], &whole[8..10], &whole[9..10]]);
+        // Row 0's end and row 1's start: not one run of one part.
+        let map = e.prune(&[(0, 4..6)]).expect("prune");
+        assert_eq!(map, [(0, 4..6)]);
+        assert_eq!(e.step_count(), 3);
+        assert_eq!(run(&mut e, &inputs, &map)[0], whole[4..6]);
     }
 }
