@@ -197,7 +197,7 @@ def test_two_policy_nodes_walk_exactly_as_one(fixtures, tmp_path):
               if profile.endswith("split") else []),
             "--set", "bridge:bridge.tilt_limit=100.0", bins=release_bin_dir())
         assert summary["outcome"] == "completed", (summary["failure"], out[-3000:])
-        assert summary["rows"] > 700, summary["rows"]
+        assert summary["rows"] == 201, summary["rows"]  # tick 0 and every control tick of 4 s
         runs[profile] = (tmp_path / profile / "trajectory.csv").read_bytes()
         if profile.endswith("split"):
             upper = next(n for n in summary["nodes"] if n["name"] == "upper")

@@ -388,6 +388,8 @@ pub struct PolicyNode {
     dump: Option<InputDump>,
     /// The state tick of the peer's newest output.
     peer_tick: Option<u32>,
+    /// Peer outputs not applied yet, by tick.
+    peer_queue: VecDeque<PolicyOutput>,
     output: PolicyOutput,
     outputs: Vec<JointTargets>,
     counts: NodeCounts,
@@ -473,6 +475,7 @@ impl PolicyNode {
             last_request_at: None,
             dump,
             peer_tick: None,
+            peer_queue: VecDeque::with_capacity(QUEUE + 1),
             output,
             outputs,
             counts: NodeCounts::default(),
@@ -584,12 +587,22 @@ impl PolicyNode {
     /// The peer policy's output arrived (`node.peer_action_topic`): its actions become this
     /// policy's `last_action` for the motors it does not drive. Malformed ones are refused and
     /// counted.
-    pub fn on_peer_action(&mut self, out: &PolicyOutput) -> Result<(), PolicyError> {
-        if let Err(e) = self.policy.set_peer_action(&out.joint_indices, &out.action) {
+    /// It is applied at the first state after the one it was computed from, so a step always
+    /// observes the peer's previous step, however early the peer's current one arrives.
+    pub fn on_peer_action(&mut self, out: PolicyOutput) -> Result<(), PolicyError> {
+        let ok = out.joint_indices.len() == out.action.len()
+            && out.joint_indices.iter().all(|&m| usize::from(m) < MOTORS);
+        if !ok || out.action.iter().any(|v| !v.is_finite()) {
             self.counts.bad_peer_actions += 1;
-            return Err(e);
+            return Err(PolicyError::BadInput(format!(
+                "peer action of tick {}: {} motors for {} values, or a non-finite value",
+                out.state_tick,
+                out.joint_indices.len(),
+                out.action.len()
+            )));
         }
         self.peer_tick = Some(self.peer_tick.map_or(out.state_tick, |t| t.max(out.state_tick)));
+        insert_by_stamp(&mut self.peer_queue, &out, |o| i64::from(o.state_tick));
         Ok(())
     }
 
@@ -735,6 +748,7 @@ impl PolicyNode {
             self.height_scan = None;
             self.first_state_at = None;
             self.peer_tick = None;
+            self.peer_queue.clear();
         }
         self.last_tick = Some(state.tick);
         self.first_state_at.get_or_insert(ns(now));
@@ -761,6 +775,15 @@ impl PolicyNode {
                 t
             }
         };
+        // The peer's output of the step before this one (the latest computed from an earlier
+        // state).
+        if let Some(p) =
+            due(&mut self.peer_queue, i64::from(state.tick) - 1, |o| i64::from(o.state_tick))
+            && let Err(e) = self.policy.set_peer_action(&p.joint_indices, &p.action)
+        {
+            self.counts.bad_peer_actions += 1;
+            tracing::warn!(error = %e, "peer action refused");
+        }
         let (command, decayed) = self.effective_command(at);
         let input = StepInput {
             state,

@@ -337,3 +337,32 @@ fn the_upper_body_node_computes_the_arms_as_the_whole_model_does() {
     );
     assert!(upper.set_peer_action(&[30], &[0.0]).is_err(), "and a motor out of range");
 }
+
+#[test]
+fn the_upper_body_node_observes_the_peers_previous_step_even_when_its_current_one_came_first() {
+    let Some(model) = common::rpl_fixture(common::RPL_STUDENT) else { return };
+    let mut n = node("rpl_student_upper.yaml", &model);
+    let out = |tick: u32, v: f32| rpl_msgs::rpl_msgs::PolicyOutput {
+        state_tick: tick,
+        joint_indices: (0..15).collect(),
+        action: vec![v; 15],
+        ..Default::default()
+    };
+    let at_tick = |n: &mut PolicyNode, k: usize| {
+        let t = k as f64 * 0.02;
+        let s = RobotState { header: Header::new(at(t), ""), ..state(k) };
+        n.on_state(&s, at(t)).expect("state");
+        // The newest frame's `actions` term, legs' part.
+        n.policy().last_input(0).expect("input")[460..475].to_vec()
+    };
+    n.on_peer_action(out(0, 1.0)).expect("peer");
+    assert_eq!(at_tick(&mut n, 0), vec![0.0; 15], "tick 0: nothing before it");
+    n.on_peer_action(out(4, 2.0)).expect("peer");
+    assert_eq!(at_tick(&mut n, 1), vec![1.0; 15], "tick 4 sees the output of tick 0 only");
+    n.on_peer_action(out(8, 3.0)).expect("peer");
+    n.on_peer_action(out(12, 4.0)).expect("peer");
+    assert_eq!(at_tick(&mut n, 3), vec![3.0; 15], "tick 12: the latest before it (tick 8)");
+    let bad = rpl_msgs::rpl_msgs::PolicyOutput { action: vec![f32::NAN; 15], ..out(16, 0.0) };
+    assert!(n.on_peer_action(bad).is_err());
+    assert_eq!(n.counts().bad_peer_actions, 1);
+}

@@ -232,7 +232,7 @@ struct Waits {
 fn take_peer(core: &mut PolicyNode, peer: &mut Option<Subscription<PolicyOutput>>) {
     if let Some(p) = peer.as_mut() {
         while let Some((o, _)) = p.take() {
-            if let Err(e) = core.on_peer_action(&o) {
+            if let Err(e) = core.on_peer_action(o) {
                 tracing::warn!(error = %e, "peer action refused");
             }
         }
