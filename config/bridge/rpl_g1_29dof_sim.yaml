@@ -43,8 +43,13 @@ bridge:
   damping_kd: [8.0, 8.0, 8.0, 8.0, 4.0, 4.0, 8.0, 8.0, 8.0, 8.0, 4.0, 4.0, 8.0, 8.0, 8.0, 3.0, 3.0, 3.0, 3.0, 1.0, 1.0, 1.0, 3.0, 3.0, 3.0, 3.0, 1.0, 1.0, 1.0]
   mode_pr: 0
   ramp_time: 0.0
-  max_target_step: 1.0      # rad per LowCmd (the shared policies step at most 0.56 rad)
-  torque_error_margin: 1.0  # kp * |target - q| <= margin * torque limit
+  # RPL's released sim-to-sim sends the policy's targets unclipped and its sim clips only the
+  # torque to the effort limits: here the step and torque-band rules are set out of the way
+  # (10 rad per LowCmd, 10 x the torque limit) so the sim sees the released commands; the URDF
+  # joint limits still apply (README: what still differs). config/bridge/rpl_g1_29dof.yaml, for
+  # the robot, keeps them at 1.0.
+  max_target_step: 10.0     # rad per LowCmd
+  torque_error_margin: 10.0 # kp * |target - q| <= margin * torque limit
   tilt_limit: 1.0           # rad of pelvis tilt before damping
   watchdog:
     target_timeout: 0.06    # s (3 control periods): then hold the last targets ...

@@ -33,6 +33,9 @@ launch:
       bin: rpl-policy
       config: ../policies/falcon_g1_29dof.yaml
       health: /rpl/falcon_g1_29dof
+      # The G1's LowState comes at 500 Hz: every 10th is a 50 Hz policy step (the config's 4
+      # is the sim's 200 Hz).
+      set: [policy.timing.decimation=10]
     - name: bridge
       bin: rpl-bridge
       config: ../bridge/g1_29dof.yaml

@@ -37,6 +37,9 @@ policy:
   kd: [2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
   command:
     gate_by_stand: true    # velocity x command_stand: zero in stance (holosoma's deploy)
+    vx: [-1.0, 1.0]        # m/s: training's ranges (the released pad's +-1; its keyboard is unbounded)
+    vy: [-1.0, 1.0]
+    yaw_rate: [-1.0, 1.0]  # rad/s
   perception:              # what cam_depth reads from /rpl/perception: front first
     cameras: [front, back]
     height: 27

@@ -37,6 +37,9 @@ policy:
   kd: [2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 2.0, 2.0, 2.0, 4.0, 2.0, 2.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
   command:
     gate_by_stand: true    # velocity x command_stand: zero in stance (holosoma's deploy)
+    vx: [-1.0, 1.0]        # m/s: training's ranges (the released pad's +-1; its keyboard is unbounded)
+    vy: [-1.0, 1.0]
+    yaw_rate: [-1.0, 1.0]  # rad/s
   height_scan:             # what height_scan reads from /rpl/sim/height_scan
     size_x: 16             # x = linspace(-0.8, 0.8, 16), rear to front
     size_y: 10             # y = linspace(-0.5, 0.5, 10), right to left (index 10 ix + iy)

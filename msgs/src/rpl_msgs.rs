@@ -315,8 +315,8 @@ impl NodeHealth {
 }
 
 /// Terrain heights around the robot for privileged (teacher) policies, from the sim's ground
-/// truth: a grid in the pelvis yaw frame, each value `pelvis_z - terrain_z` (m), `+inf` where no
-/// terrain is under the point.
+/// truth: a grid in the pelvis yaw frame, the world height of the terrain under each point and
+/// of the pelvis, in f64 (a consumer computes its value in the order it needs).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct HeightScan {
     /// Stamp: the sim time of the state it was computed from.
@@ -327,8 +327,11 @@ pub struct HeightScan {
     pub x: Vec<f32>,
     /// Point offsets along y (m), right to left.
     pub y: Vec<f32>,
-    /// `x.len() * y.len()` values, x-major: index `y.len() * ix + iy`.
-    pub data: Vec<f32>,
+    /// Pelvis height (world z, m).
+    pub pelvis_z: f64,
+    /// `x.len() * y.len()` terrain heights (world z, m), x-major: index `y.len() * ix + iy`;
+    /// `-inf` where no terrain is under the point.
+    pub terrain_z: Vec<f64>,
 }
 ros_message!(HeightScan, "ros2", "rpl_msgs", "HeightScan", [Header]);
 
@@ -347,6 +350,8 @@ pub struct TaskStatus {
     pub reason: String,
     /// How far it got: the pelvis x reached in the current leg (m).
     pub progress: f64,
+    /// Legs (crossings) passed so far.
+    pub legs_passed: u32,
     /// Seconds of the task so far (sim time).
     pub elapsed: f64,
 }

@@ -33,7 +33,7 @@ from cyclonedds.util import duration
 
 CONFIG = REPO / "config" / "sim" / "rpl_course.yaml"
 SPAWN = (0.0, -2.0)  # the released run's start: the sim's base_pos is relative to it
-TOLERANCE = 1e-4  # m
+TOLERANCE = 1e-6  # m (measured: 1.2e-7)
 
 
 @dataclass
@@ -45,7 +45,8 @@ class HeightScan_(idl.IdlStruct, typename="rpl_msgs.msg.dds_.HeightScan_"):
     tick: types.uint32
     x: types.sequence[types.float32]
     y: types.sequence[types.float32]
-    data: types.sequence[types.float32]
+    pelvis_z: types.float64
+    terrain_z: types.sequence[types.float64]
 
 
 # The contract's section 8.1 table: (centre, half-size[, quaternion w x y z]); group 2.
@@ -78,7 +79,8 @@ def course_model():
 
 
 def expected_scan(m, d, pos, quat_wxyz):
-    """The contract's scan at a pelvis pose: pelvis_z - terrain_z per grid point, x-major."""
+    """The contract's scan at a pelvis pose: the terrain height under each grid point, x-major
+    (-inf over nothing)."""
     w, x, y, z = quat_wxyz
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     c, s = math.cos(yaw), math.sin(yaw)
@@ -89,7 +91,7 @@ def expected_scan(m, d, pos, quat_wxyz):
     for px, py in ((a, b) for a in xs for b in ys):  # meshgrid "ij", flattened x-major
         wx, wy = pos[0] + c * px - s * py, pos[1] + s * px + c * py
         dist = mujoco.mj_ray(m, d, np.array([wx, wy, 5.0]), np.array([0.0, 0.0, -1.0]), group, 1, -1, geomid)
-        out.append(pos[2] - (5.0 - dist) if dist >= 0 else math.inf)
+        out.append(5.0 - dist if dist >= 0 else -math.inf)
     return np.array(out)
 
 
@@ -211,13 +213,14 @@ def test_height_scan_matches_mj_ray_on_the_contract_course(case, course):
         if tick == 0 and CASES[case] is None:
             assert abs(pos[0]) < 1e-9 and abs(pos[1] + 2.0) < 1e-9, pos  # the released spawn
         want = expected_scan(m, d, pos, q)
-        got = np.array(s.data, dtype=np.float64)
+        assert s.pelvis_z == pos[2], f"tick {tick}: the scan's pelvis height is its state's"
+        got = np.array(s.terrain_z, dtype=np.float64)
         assert np.array_equal(np.isinf(got), np.isinf(want)), f"tick {tick}: misses differ"
         ok = np.isfinite(want)
         finite += int(ok.sum())
         diff = np.abs(got[ok] - want[ok])
         worst = max(worst, float(diff.max()) if diff.size else 0.0)
-        covered |= {round(float(v), 2) for v in (pos[2] - want[ok])}
+        covered |= {round(float(v), 2) for v in want[ok]}
     print(f"{case}: {len(scans)} scans, {finite} values, max |sim - mj_ray| = {worst:.3e} m, "
           f"{first}/{len(scans)} scans there before their LowState; terrain heights {sorted(covered)[:12]}")
     assert finite == 160 * len(scans)  # the course stands on the floor: something under every point

@@ -99,11 +99,11 @@ def test_the_student_gets_the_contracts_inputs_at_every_step(golden_run, fixture
         last_action = dump["action"][j - 1] if j > 0 else np.zeros(29)
         lower, upper = student.step(state, cmd, last_action, contract.served(captures, k))
         got_lower, got_upper = dump["actor_obs_lower_body"][j], dump["actor_obs_upper_body"][j]
-        if not np.array_equal(got_lower, lower):
-            bad = np.flatnonzero(got_lower != lower)
+        if not np.array_equal(got_lower.view(np.uint32), lower.view(np.uint32)):
+            bad = np.flatnonzero(got_lower.view(np.uint32) != lower.view(np.uint32))
             pytest.fail(f"step {j} (tick {tick}): actor_obs_lower_body differs at {bad[:10]} "
                         f"(got {got_lower[bad[:5]]}, contract {lower[bad[:5]]})")
-        assert np.array_equal(got_upper, upper), f"step {j}: actor_obs_upper_body"
+        assert np.array_equal(got_upper.view(np.uint32), upper.view(np.uint32)), f"step {j}: actor_obs_upper_body"
     assert switches >= 2, "the run covers stand -> walk -> stand"
     import onnxruntime as ort
     sess = ort.InferenceSession(str(fixtures / "rpl_student_fixture.onnx"))
@@ -117,11 +117,13 @@ def test_the_student_gets_the_contracts_inputs_at_every_step(golden_run, fixture
 def test_the_course_says_fail_with_the_reason_when_the_robot_falls(fixtures, tmp_path):
     code, summary, out = launch(tmp_path / "run", "--profile", "rpl_sim_course",
                                 "--set", f"policy:policy.model={fixtures / 'rpl_student_fixture.onnx'}",
-                                bins=release_bin_dir())
+                                # The course's own fall check, not the bridge's tilt limit, ends it.
+                                "--set", "bridge:bridge.tilt_limit=100.0", bins=release_bin_dir())
     task = summary["task"]
     assert task is not None and task["task"] == "rpl_course", out[-4000:]
-    assert task["verdict"] == "FAIL", task
-    assert "fell" in task["reason"] or "damping" in task["reason"], task
+    assert task["verdict"] == "FAIL" and task["legs_passed"] == 0, task
+    assert task["reason"].startswith("fell at ") and "over the surface" in task["reason"], task
+    assert summary["outcome"] == "completed", summary["failure"]
     assert code != 0
     assert "rpl_course: FAIL" in out, out[-3000:]
 
@@ -142,7 +144,7 @@ def test_stopping_the_depth_mid_walk_puts_the_bridge_in_damping(fixtures, tmp_pa
     try:
         pids = _wait_pids(log, p, count=6)
         depth_pid = pids["depth"]
-        _wait_rows(run_dir, 150, p)  # 1.5 s of sim: past the stance, walking
+        _wait_rows(run_dir, 150, p)  # 3 s of sim (a row per policy step): past the stance, walking
         os.kill(depth_pid, signal.SIGSTOP)
         out, _ = p.communicate(timeout=60)
     finally:
@@ -176,8 +178,7 @@ def test_the_released_student_passes_the_course_forward(tmp_path):
                     f"holding {STUDENT}; README: Run RPL's released policies)")
     code, summary, out = launch(tmp_path / "run", "--profile", "rpl_sim_course", bins=release_bin_dir())
     task = summary["task"]
-    forward_done = task["verdict"] == "PASS" or "backward" in task["reason"]
-    assert forward_done, (task, out[-3000:])
+    assert task["legs_passed"] >= 1, (task, out[-3000:])
     # The way back is reported, not required (the issue asks for the forward crossing).
     print(f"rpl_course with the released student: {task['verdict']} ({task['reason']})")
 
@@ -216,3 +217,19 @@ def test_a_teacher_runs_on_the_height_scan(fixtures, tmp_path):
     assert c["steps"] > 10 and c["perception_messages"] >= c["steps"], c
     assert c["perception_waits_timed_out"] == 0 and c["stale_perception"] == 0, c
     assert summary["task"]["verdict"] == "FAIL", summary["task"]
+
+
+@pytest.mark.parametrize("terrain", ["stairs_up", "stairs_down", "slopes", "stepping_stones_columns"])
+def test_the_released_teachers_run_on_the_course(terrain, tmp_path):
+    """With the exported teachers in $RPL_MODELS, each runs the course on the sim's height scan
+    to a verdict (a teacher is an expert of one terrain: its verdict is reported, not required)."""
+    model = models_dir() / f"rpl_teacher_{terrain}_model_74998.onnx"
+    if not model.exists():
+        pytest.skip(f"skipped: RPL's {terrain} teacher is not at {model} (export it with RPL's "
+                    "rpl_sim2sim/tools/export_teacher_onnx.py; README: Run RPL's released policies)")
+    code, summary, out = launch(tmp_path / "run", "--profile", "rpl_sim_course_teacher",
+                                "--set", f"policy:policy.model={model}", bins=release_bin_dir())
+    policy = next(n for n in summary["nodes"] if n["name"] == "policy")
+    assert policy["counters"]["perception_waits_timed_out"] == 0, policy
+    assert summary["task"]["verdict"] in ("PASS", "FAIL"), (summary["task"], out[-3000:])
+    print(f"rpl_course with the {terrain} teacher: {summary['task']['verdict']} ({summary['task']['reason']})")

@@ -162,6 +162,9 @@ pub struct Counters {
     pub rejected: u64,
     /// Frames replaced by a newer one of the same camera before the others arrived.
     pub overwritten: u64,
+    /// Restarts: a frame stamped before the last observation (a restarted sim or replay)
+    /// empties the delay ring, so a new episode never sees the old one's captures.
+    pub restarts: u64,
 }
 
 /// The core.
@@ -176,6 +179,8 @@ pub struct DepthCore {
     ring_stamps: Vec<Time>,
     /// Captures completed (all cameras fresh) so far.
     captures: u64,
+    /// The newest capture stamp of the last observation (ns).
+    last_built: Option<i64>,
     decoded: Vec<f32>,
     command: Option<(f64, [f64; 2])>,
     modes: Vec<MaskMode>,
@@ -214,6 +219,7 @@ impl DepthCore {
             ring: vec![0.0; slots * n * len],
             ring_stamps: vec![Time::default(); slots * n],
             captures: 0,
+            last_built: None,
             decoded: vec![0.0; pixels],
             command: None,
             modes,
@@ -273,6 +279,13 @@ impl DepthCore {
         for (d, b) in self.decoded.iter_mut().zip(img.data.chunks_exact(4)) {
             *d = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         }
+        let stamp = img.header.stamp.as_nanos();
+        if self.last_built.is_some_and(|t| stamp < t) {
+            self.captures = 0;
+            self.fresh.fill(false);
+            self.last_built = None;
+            self.counters.restarts += 1;
+        }
         let (len, n) = (p.out_len(), self.fresh.len());
         let cam = (self.captures % self.slots() as u64) as usize * n + index;
         let name = &self.cfg.cameras[index].name;
@@ -320,6 +333,7 @@ impl DepthCore {
             .unwrap_or(&Time::default());
         self.fresh.iter_mut().for_each(|f| *f = false);
         self.captures += 1;
+        self.last_built = Some(self.out.header.stamp.as_nanos());
         self.counters.observations += 1;
         &self.out
     }
@@ -388,6 +402,26 @@ preprocess: {method: rpl, in_width: 10, in_height: 5, out_width: 2, out_height: 
             assert_eq!(obs.dfsv_scales, [1.0, 1.0]);
         }
         assert_eq!(c.counters().observations, 6);
+    }
+
+    #[test]
+    fn a_restart_empties_the_delay_ring() {
+        // Captures 0..4 with one frame of delay, then the sim restarts (stamps from 0 again):
+        // the first observation after it holds the new capture 0, not the old capture 3.
+        let mut c = DepthCore::new(cfg(&["delay_frames=1"]).expect("config"));
+        for k in 0..4 {
+            capture(&mut c, k);
+        }
+        let mut restarted = |k: i32, d: f32| {
+            assert!(c.on_image(0, &frame(d, 10 * k), 0.0).is_none());
+            c.on_image(1, &frame(d + 1.0, 10 * k + 1), 0.0).expect("capture").clone()
+        };
+        let obs = restarted(0, 0.55);
+        assert_eq!(obs.data[0], centred(0.55), "the new episode's own first capture");
+        assert_eq!(obs.source_stamps[0].sec, 0);
+        let obs = restarted(1, 0.65);
+        assert_eq!(obs.data[0], centred(0.55), "then one frame of delay again");
+        assert_eq!(c.counters().restarts, 1);
     }
 
     #[test]

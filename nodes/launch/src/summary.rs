@@ -93,6 +93,8 @@ pub struct TaskSeen {
     pub phase: String,
     /// How far it got (the pelvis x reached in the last leg, m).
     pub progress: f64,
+    /// Legs (crossings) passed.
+    pub legs_passed: u32,
     /// Sim seconds of the task.
     pub elapsed: f64,
 }
@@ -125,6 +127,7 @@ impl TaskSeen {
             reason,
             phase: t.phase.clone(),
             progress: t.progress,
+            legs_passed: t.legs_passed,
             elapsed: t.elapsed,
         }
     }

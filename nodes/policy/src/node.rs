@@ -681,7 +681,13 @@ impl PolicyNode {
             let from = stamp.map(ns).or(self.first_state_at).unwrap_or(now);
             (now - from) as f64 * 1e-9
         };
-        let depth = self.reads_depth.then(|| since(self.depth.as_ref().map(|d| d.header.stamp)));
+        // Depth ages from the oldest capture the observation holds (a delayed image server
+        // sends capture k - 1 at capture k: its header is k, its source stamps k - 1).
+        let depth = self.reads_depth.then(|| {
+            since(self.depth.as_ref().map(|d| {
+                d.source_stamps.iter().copied().min_by_key(|t| ns(*t)).unwrap_or(d.header.stamp)
+            }))
+        });
         let scan =
             self.reads_scan.then(|| since(self.height_scan.as_ref().map(|h| h.header.stamp)));
         match (depth, scan) {
@@ -738,23 +744,46 @@ impl PolicyNode {
         now: Time,
     ) -> Result<Option<&[JointTargets]>, PolicyError> {
         self.counts.states += 1;
-        if self.last_tick.is_some_and(|t| state.tick < t) {
-            tracing::info!(tick = state.tick, "state tick went back: new episode");
-            self.policy.reset();
-            self.loco_queue.clear();
-            self.upper_queue.clear();
-            self.command_stamp = None;
-            self.depth = None;
-            self.height_scan = None;
-            self.first_state_at = None;
-            self.peer_tick = None;
-            self.peer_queue.clear();
-        }
-        self.last_tick = Some(state.tick);
+        self.observe_tick(state.tick);
         self.first_state_at.get_or_insert(ns(now));
         if !self.acts_on(state.tick) {
             return Ok(None);
         }
+        self.on_acting_state(state, now)
+    }
+
+    /// A state with `tick` is about to be handled: a tick going back starts a new episode
+    /// (histories, queues and perception cleared). [`PolicyNode::on_state`] calls it; a caller
+    /// that waits on [`PolicyNode::commands_cover`] / [`PolicyNode::perception_covers`] before
+    /// it calls it first, so a new episode waits for its own perception.
+    pub fn observe_tick(&mut self, tick: u32) {
+        if self.last_tick.is_some_and(|t| tick < t) {
+            tracing::info!(tick, "state tick went back: new episode");
+            self.policy.reset();
+            self.loco_queue.clear();
+            self.upper_queue.clear();
+            self.command_stamp = None;
+            // What the old episode left; what the new one sent already (stamped at or before
+            // this state) stays.
+            let t = ns(self.state_time(tick));
+            if self.depth.as_ref().is_some_and(|d| ns(d.header.stamp) > t) {
+                self.depth = None;
+            }
+            if self.height_scan.as_ref().is_some_and(|h| h.tick > tick) {
+                self.height_scan = None;
+            }
+            self.first_state_at = None;
+            self.peer_queue.retain(|o| o.state_tick < tick);
+            self.peer_tick = self.peer_queue.back().map(|o| o.state_tick);
+        }
+        self.last_tick = Some(tick);
+    }
+
+    fn on_acting_state(
+        &mut self,
+        state: &RobotState,
+        now: Time,
+    ) -> Result<Option<&[JointTargets]>, PolicyError> {
         let age = (ns(now) - ns(state.header.stamp)) as f64 * 1e-9;
         if age > self.config.state_timeout {
             self.counts.stale_states += 1;

@@ -188,7 +188,10 @@ impl ObservationBuilder {
         let mut at = 0;
         for t in &self.terms {
             let mut put = |i: usize, v: f64| {
-                let mut x = (v + t.offset[i]) * t.scale[i];
+                // A zero offset is not added: v + 0.0 would turn a -0.0 (a gated negative
+                // velocity) into +0.0, which numpy keeps.
+                let o = t.offset[i];
+                let mut x = if o == 0.0 { v } else { v + o } * t.scale[i];
                 if let Some(clip) = t.clip {
                     x = x.clamp(-clip, clip);
                 }
@@ -258,10 +261,16 @@ impl ObservationBuilder {
                     }
                     _ => out[at..at + t.scale.len()].fill(0.0),
                 },
+                // (pelvis_z + offset) - terrain_z, then the scale and clip: RPL's released
+                // `clip(pelvis_z - 0.7 - terrain_z)` in its order of operations, in f64.
                 Source::HeightScan => match input.height_scan {
-                    Some(h) if h.data.len() == t.scale.len() => {
-                        for (i, v) in h.data.iter().enumerate() {
-                            put(i, f64::from(*v));
+                    Some(h) if h.terrain_z.len() == t.scale.len() => {
+                        for (i, z) in h.terrain_z.iter().enumerate() {
+                            let mut x = ((h.pelvis_z + t.offset[i]) - z) * t.scale[i];
+                            if let Some(clip) = t.clip {
+                                x = x.clamp(-clip, clip);
+                            }
+                            out[at + i] = x as f32;
                         }
                     }
                     _ => out[at..at + t.scale.len()].fill(0.0),

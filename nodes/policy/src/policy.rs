@@ -408,19 +408,22 @@ impl Policy {
         {
             if scan.x.len() != h.size_x
                 || scan.y.len() != h.size_y
-                || scan.data.len() != h.size_x * h.size_y
+                || scan.terrain_z.len() != h.size_x * h.size_y
             {
                 return Err(PolicyError::BadInput(format!(
                     "height scan is {}x{} ({} values), the policy reads {}x{}",
                     scan.x.len(),
                     scan.y.len(),
-                    scan.data.len(),
+                    scan.terrain_z.len(),
                     h.size_x,
                     h.size_y
                 )));
             }
-            if let Some(i) = scan.data.iter().position(|v| v.is_nan()) {
-                return Err(PolicyError::NonFinite(format!("height scan data[{i}]")));
+            if !scan.pelvis_z.is_finite() {
+                return Err(PolicyError::NonFinite("height scan pelvis_z".into()));
+            }
+            if let Some(i) = scan.terrain_z.iter().position(|v| v.is_nan() || *v == f64::INFINITY) {
+                return Err(PolicyError::NonFinite(format!("height scan terrain_z[{i}]")));
             }
         }
         Ok(())

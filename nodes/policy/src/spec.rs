@@ -96,8 +96,10 @@ pub enum Source {
     /// `perception` describes them); zeros before the first one arrives (as RPL's released
     /// deploy reads a fresh, zero-filled shared-memory block).
     CamDepth,
-    /// The latest height scan (`pelvis_z - terrain_z` per point, x-major, `+inf` where no
-    /// terrain is under a point, as `height_scan` describes it); zeros before the first one.
+    /// The latest height scan, per point (x-major, as `height_scan` describes it)
+    /// `(pelvis_z + offset) - terrain_z` in f64, then the scale and clip: RPL's released
+    /// `clip(pelvis_z - 0.7 - terrain_z, -0.5, 0.5)` in its order of operations (a point with
+    /// no terrain, `terrain_z = -inf`, reads `+clip`); zeros before the first one.
     HeightScan,
 }
 
@@ -819,11 +821,14 @@ impl Validate for PolicySpec {
             return Err(KeyError::new("inputs", "needs at least one observation input"));
         }
         if let Some(p) = &self.perception {
-            if p.cameras.is_empty() || p.height == 0 || p.width == 0 {
-                return Err(KeyError::new(
-                    "perception",
-                    "needs at least one camera and a non-empty image",
-                ));
+            for (key, bad) in [
+                ("perception.cameras", p.cameras.is_empty()),
+                ("perception.height", p.height == 0),
+                ("perception.width", p.width == 0),
+            ] {
+                if bad {
+                    return Err(KeyError::new(key, "must not be empty (0)"));
+                }
             }
             if let Some(i) =
                 p.cameras.iter().enumerate().position(|(i, c)| p.cameras[..i].contains(c))
@@ -842,10 +847,12 @@ impl Validate for PolicySpec {
                 return Err(KeyError::new(key, "must be [min, max] with min <= max"));
             }
         }
-        if let Some(h) = &self.height_scan
-            && (h.size_x == 0 || h.size_y == 0)
-        {
-            return Err(KeyError::new("height_scan", "size_x and size_y must be >= 1"));
+        if let Some(h) = &self.height_scan {
+            for (key, n) in [("height_scan.size_x", h.size_x), ("height_scan.size_y", h.size_y)] {
+                if n == 0 {
+                    return Err(KeyError::new(key, "must be >= 1"));
+                }
+            }
         }
         if let Some(p) = &self.phase
             && !(p.period.is_finite() && p.period > 0.0)

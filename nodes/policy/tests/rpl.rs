@@ -208,11 +208,12 @@ fn the_student_reads_zeros_before_the_first_depth_and_refuses_a_wrong_one() {
     assert!(e.is_err_and(|e| e.to_string().contains("data[7]")));
 }
 
-fn scan(values: impl Fn(usize, usize) -> f32) -> HeightScan {
+/// A scan at pelvis height `pz` with the terrain height of each point.
+fn scan(pz: f64, terrain: impl Fn(usize, usize) -> f64) -> HeightScan {
     let x: Vec<f32> = (0..16).map(|i| (-0.8 + 1.6 * i as f64 / 15.0) as f32).collect();
     let y: Vec<f32> = (0..10).map(|i| (-0.5 + i as f64 / 9.0) as f32).collect();
-    let data = (0..160).map(|i| values(i / 10, i % 10)).collect();
-    HeightScan { x, y, data, ..HeightScan::default() }
+    let terrain_z = (0..160).map(|i| terrain(i / 10, i % 10)).collect();
+    HeightScan { x, y, pelvis_z: pz, terrain_z, ..HeightScan::default() }
 }
 
 #[test]
@@ -220,10 +221,11 @@ fn a_teacher_reads_the_height_scan_offset_and_clipped() {
     let Some(model) = common::rpl_fixture(common::RPL_TEACHER) else { return };
     for t in TEACHERS {
         let mut p = load(&format!("rpl_teacher_{t}.yaml"), &model);
-        let h = scan(|ix, iy| match (ix, iy) {
-            (0, 0) => f32::INFINITY,
-            (15, 9) => 0.05,
-            _ => 0.7 + 0.01 * (ix as f32 - iy as f32),
+        let pz = 0.7913;
+        let h = scan(pz, |ix, iy| match (ix, iy) {
+            (0, 0) => f64::NEG_INFINITY,
+            (15, 9) => pz - 0.05,
+            _ => 0.013 * (ix as f64 - iy as f64),
         });
         let s = state(0);
         let cmd = walk(0.5);
@@ -234,9 +236,15 @@ fn a_teacher_reads_the_height_scan_offset_and_clipped() {
         assert_eq!(lower[575], 0.5, "no terrain under the point reads +0.5");
         assert_eq!(lower[575 + 159], -0.5, "0.05 - 0.7 clips to -0.5");
         let (ix, iy) = (7, 2);
-        let want = ((f64::from(h.data[10 * ix + iy]) - 0.7).clamp(-0.5, 0.5)) as f32;
-        assert_eq!(lower[575 + 10 * ix + iy], want, "x-major: index 10 ix + iy");
+        // The released order: pelvis_z - 0.7 - terrain_z, in f64, rounded once.
+        let want = ((pz - 0.7 - h.terrain_z[10 * ix + iy]).clamp(-0.5, 0.5)) as f32;
+        assert_eq!(lower[575 + 10 * ix + iy].to_bits(), want.to_bits(), "x-major: 10 ix + iy");
         assert_eq!(&lower[..575], p.last_input(1).expect("upper"), "{t}");
+        let mut bad = h.clone();
+        bad.terrain_z[4] = f64::NAN;
+        let e =
+            p.step(&StepInput { height_scan: Some(&bad), ..StepInput::new(&s, &cmd, &DEFAULT) });
+        assert!(e.is_err_and(|e| e.to_string().contains("terrain_z[4]")), "NaN refused");
     }
 }
 

@@ -152,8 +152,12 @@ impl Validate for Course {
                 return Err(KeyError::new(key, "must be >= 0 s"));
             }
         }
-        if !(self.heading.line_y.is_finite() && self.heading.line_gain.is_finite()) {
-            return Err(KeyError::new("heading", "line_y and line_gain must be finite"));
+        for (k, v) in
+            [("heading.line_y", self.heading.line_y), ("heading.line_gain", self.heading.line_gain)]
+        {
+            if !v.is_finite() {
+                return Err(KeyError::new(k, "must be finite"));
+            }
         }
         if self.legs.is_empty() {
             return Err(KeyError::new("legs", "needs at least one leg"));
@@ -162,11 +166,10 @@ impl Validate for Course {
             if !(l.time_limit.is_finite() && l.time_limit > 0.0) {
                 return Err(KeyError::new(format!("legs[{i}].time_limit"), "must be > 0 s"));
             }
-            if !(l.stop_x.is_finite() && l.success_x.is_finite()) {
-                return Err(KeyError::new(
-                    format!("legs[{i}]"),
-                    "stop_x and success_x must be finite",
-                ));
+            for (k, v) in [("stop_x", l.stop_x), ("success_x", l.success_x)] {
+                if !v.is_finite() {
+                    return Err(KeyError::new(format!("legs[{i}].{k}"), "must be finite"));
+                }
             }
             let beyond = match l.direction {
                 Direction::Forward => l.stop_x >= l.success_x,
@@ -241,6 +244,8 @@ pub struct CourseRun {
     yaw_rate: f64,
     /// The farthest x of the current leg in its direction.
     reached: f64,
+    /// Legs passed.
+    passed: u32,
     next_check: f64,
     command: CourseCommand,
 }
@@ -276,6 +281,7 @@ impl CourseRun {
             verdict: Verdict::Running,
             yaw_rate: 0.0,
             reached: f64::NAN,
+            passed: 0,
             next_check: 0.0,
             command: CourseCommand { walk: false, vx: 0.0, yaw_rate: 0.0 },
         })
@@ -307,6 +313,11 @@ impl CourseRun {
     /// The surface height under `(x, y)`: the terrain's top (`-inf` where it has none).
     pub fn surface(&self, x: f64, y: f64) -> f64 {
         self.terrain.height_at(x, y).unwrap_or(f64::NEG_INFINITY)
+    }
+
+    /// Legs passed so far.
+    pub fn legs_passed(&self) -> u32 {
+        self.passed
     }
 
     /// The command in force (between checks it holds).
@@ -369,12 +380,15 @@ impl CourseRun {
                                 l.success_x,
                                 l.time_limit
                             )));
-                        } else if leg + 1 < self.course.legs.len() {
-                            self.phase =
-                                Phase::Pause { leg: leg + 1, until: t + self.course.pause };
-                            self.set(true, 0.0, 0.0);
                         } else {
-                            self.finish(Verdict::Pass(self.pass_reason(t)));
+                            self.passed += 1;
+                            if leg + 1 < self.course.legs.len() {
+                                self.phase =
+                                    Phase::Pause { leg: leg + 1, until: t + self.course.pause };
+                                self.set(true, 0.0, 0.0);
+                            } else {
+                                self.finish(Verdict::Pass(self.pass_reason(t)));
+                            }
                         }
                         break;
                     }

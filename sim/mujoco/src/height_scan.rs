@@ -1,12 +1,12 @@
 //! The privileged height scan of RPL's teachers (the released sim's `compute_height_scan`): a
-//! grid of points in the pelvis yaw frame, x-major (index `ny * ix + iy`), each value the pelvis
-//! height above the terrain under the point, `pelvis_z - terrain_z` (m), `+inf` where no terrain
-//! is under it. The terrain height is the first surface a ray straight down from
-//! [`CAST_FROM_Z`] meets among the terrain's geoms ([`crate::World::terrain_heights`]); this
-//! module is the rest, pure: where the points are, and what the values are.
+//! grid of points in the pelvis yaw frame, x-major (index `ny * ix + iy`), with the world height
+//! of the terrain under each point (`-inf` where there is none) and of the pelvis, in f64. The
+//! terrain height is the first surface a ray straight down from [`CAST_FROM_Z`] meets among the
+//! terrain's geoms ([`crate::World::terrain_heights`]); this module is the rest, pure: where the
+//! points are.
 //!
 //! What it does not do: no offset or clipping (RPL's policy input is
-//! `clip(value - 0.7, -0.5, 0.5)`; the policy builds it), no noise.
+//! `clip(pelvis_z - 0.7 - terrain_z, -0.5, 0.5)`, in that order; the policy builds it), no noise.
 
 use rpl_msgs::{builtin_interfaces::Time, rpl_msgs::HeightScan, std_msgs::Header};
 
@@ -37,7 +37,7 @@ pub struct HeightScanner {
     world_xy: Vec<[f64; 2]>,
     /// Terrain height under each point (-inf: none).
     terrain_z: Vec<f64>,
-    data: Vec<f32>,
+    pelvis_z: f64,
     /// Tick and sim time of the state the latest scan was computed from.
     latest: Option<(u32, f64)>,
 }
@@ -53,8 +53,10 @@ pub struct ScanFrame<'a> {
     pub x: &'a [f32],
     /// Point offsets along y (m).
     pub y: &'a [f32],
-    /// `x.len() * y.len()` values, x-major.
-    pub data: &'a [f32],
+    /// Pelvis height (world z, m).
+    pub pelvis_z: f64,
+    /// `x.len() * y.len()` terrain heights (world z, m), x-major; `-inf` where none.
+    pub terrain_z: &'a [f64],
 }
 
 impl ScanFrame<'_> {
@@ -65,7 +67,8 @@ impl ScanFrame<'_> {
             tick: self.tick,
             x: self.x.to_vec(),
             y: self.y.to_vec(),
-            data: self.data.to_vec(),
+            pelvis_z: self.pelvis_z,
+            terrain_z: self.terrain_z.to_vec(),
         }
     }
 }
@@ -84,7 +87,7 @@ impl HeightScanner {
             ys,
             world_xy: vec![[0.0; 2]; n],
             terrain_z: vec![0.0; n],
-            data: vec![0.0; n],
+            pelvis_z: 0.0,
             latest: None,
         }
     }
@@ -97,12 +100,12 @@ impl HeightScanner {
 
     /// Number of points.
     pub fn len(&self) -> usize {
-        self.data.len()
+        self.terrain_z.len()
     }
 
     /// Whether the grid has no points (never, for a validated config).
     pub fn is_empty(&self) -> bool {
-        self.data.is_empty()
+        self.terrain_z.is_empty()
     }
 
     /// Places the grid at the pelvis (`position`, `orientation` w x y z): the world (x, y) of
@@ -126,12 +129,10 @@ impl HeightScanner {
         (&self.world_xy, &mut self.terrain_z)
     }
 
-    /// The values from the terrain heights filled in: `pelvis_z - terrain_z` (`+inf` where no
-    /// terrain is under a point), for the state at `tick` and sim time `stamp`.
+    /// The scan is complete: the terrain heights are filled in, `pelvis_z` is the pelvis
+    /// height of the state at `tick` and sim time `stamp`.
     pub fn fill(&mut self, pelvis_z: f64, tick: u32, stamp: f64) {
-        for (d, z) in self.data.iter_mut().zip(&self.terrain_z) {
-            *d = if z.is_finite() { (pelvis_z - z) as f32 } else { f32::INFINITY };
-        }
+        self.pelvis_z = pelvis_z;
         self.latest = Some((tick, stamp));
     }
 
@@ -147,7 +148,8 @@ impl HeightScanner {
             stamp,
             x: &self.xs_f32,
             y: &self.ys_f32,
-            data: &self.data,
+            pelvis_z: self.pelvis_z,
+            terrain_z: &self.terrain_z,
         })
     }
 }
@@ -167,7 +169,7 @@ mod tests {
         let f = {
             let mut s = s.clone();
             s.fill(0.0, 0, 0.0);
-            s.latest().map(|f| (f.x.to_vec(), f.y.to_vec(), f.data.len()))
+            s.latest().map(|f| (f.x.to_vec(), f.y.to_vec(), f.terrain_z.len()))
         };
         let (x, y, n) = f.expect("frame");
         assert_eq!((x.len(), y.len(), n), (16, 10, 160));
@@ -230,7 +232,7 @@ mod tests {
     }
 
     #[test]
-    fn values_are_pelvis_height_above_the_terrain_and_inf_over_nothing() {
+    fn a_scan_carries_the_terrain_heights_and_the_pelvis_height() {
         let mut s = released();
         s.points([0.0, 0.0, 0.8], [1.0, 0.0, 0.0, 0.0]);
         let (_, z) = s.terrain_z_mut();
@@ -238,11 +240,12 @@ mod tests {
         z[3] = f64::NEG_INFINITY;
         s.fill(0.8, 12, 0.06);
         let f = s.latest().expect("frame");
-        assert_eq!((f.tick, f.stamp), (12, 0.06));
-        assert_eq!(f.data[3], f32::INFINITY);
-        assert!(f.data.iter().enumerate().all(|(i, v)| i == 3 || (*v - 0.55).abs() < 1e-7));
+        assert_eq!((f.tick, f.stamp, f.pelvis_z), (12, 0.06, 0.8));
+        assert_eq!(f.terrain_z[3], f64::NEG_INFINITY);
+        assert!(f.terrain_z.iter().enumerate().all(|(i, v)| i == 3 || *v == 0.25));
         let m = f.to_msg();
-        assert_eq!((m.tick, m.header.frame_id.as_str(), m.data.len()), (12, FRAME_ID, 160));
+        assert_eq!((m.tick, m.header.frame_id.as_str(), m.terrain_z.len()), (12, FRAME_ID, 160));
+        assert_eq!(m.pelvis_z, 0.8);
         assert_eq!((m.header.stamp.sec, m.header.stamp.nanosec), (0, 60_000_000));
         s.clear();
         assert!(s.latest().is_none());

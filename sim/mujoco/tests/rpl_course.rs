@@ -191,9 +191,10 @@ fn the_height_scan_on_flat_ground_is_the_pelvis_height_everywhere() {
     let scan = sim.height_scan().expect("a scan at tick 0");
     let z = sim.world().base_state().position[2];
     assert_eq!((scan.tick, scan.stamp), (0, 0.0));
-    assert_eq!((scan.x.len(), scan.y.len(), scan.data.len()), (16, 10, 160));
+    assert_eq!((scan.x.len(), scan.y.len(), scan.terrain_z.len()), (16, 10, 160));
+    assert_eq!(scan.pelvis_z, z, "the state's pelvis height");
     // The scene's floor is at 0.
-    assert!(scan.data.iter().all(|d| (f64::from(*d) - z).abs() < 1e-6), "{:?}", scan.data);
+    assert!(scan.terrain_z.iter().all(|t| t.abs() < 1e-6), "{:?}", scan.terrain_z);
 }
 
 #[test]
@@ -286,8 +287,8 @@ fn the_height_scan_on_the_course_at_known_poses() {
         let (mut worst, mut floor, mut high) = (0.0f64, 0, 0);
         for (i, p) in points.iter().enumerate() {
             let ground = exact(&t, *p);
-            let want = b.position[2] - ground;
-            worst = worst.max((f64::from(scan.data[i]) - want).abs());
+            assert_eq!(scan.pelvis_z, b.position[2]);
+            worst = worst.max((scan.terrain_z[i] - ground).abs());
             floor += usize::from(ground == 0.0);
             high += usize::from(ground > 0.1);
         }
@@ -315,11 +316,11 @@ fn a_scan_over_nothing_reads_inf() {
     for ix in 0..16 {
         let x = 4.0 + f64::from(scan.x[ix]);
         for iy in 0..10 {
-            let d = scan.data[10 * ix + iy];
+            let t = scan.terrain_z[10 * ix + iy];
             if x < 3.999 {
-                assert!((f64::from(d) - z).abs() < 1e-5, "{x}: {d}");
+                assert!(t.abs() < 1e-5, "{x}: {t}");
             } else if x > 4.001 {
-                assert_eq!(d, f32::INFINITY, "{x}");
+                assert_eq!(t, f64::NEG_INFINITY, "{x}");
             }
         }
     }

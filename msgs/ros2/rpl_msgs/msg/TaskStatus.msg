@@ -10,4 +10,5 @@ uint8 state        # STATE_*
 string phase       # the phase now (e.g. stand, forward, backward, done)
 string reason      # why it passed or failed (empty while running)
 float64 progress   # how far it got: the pelvis x reached in the current leg (m)
+uint32 legs_passed # legs (crossings) passed so far
 float64 elapsed    # seconds of the task so far (sim time)

@@ -80,6 +80,7 @@ fn main() -> anyhow::Result<()> {
             ("observations", c.observations),
             ("rejected", c.rejected),
             ("overwritten", c.overwritten),
+            ("restarts", c.restarts),
             ("failed", out.failed()),
         ];
         if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {

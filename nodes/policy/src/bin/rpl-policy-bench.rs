@@ -2,7 +2,8 @@
 //! onnxruntime.
 //!
 //! 1. Per-step latency of each shipped policy config through `Policy::step`: observation build,
-//!    inference and action mapping (tract, one thread), from a standing robot state.
+//!    inference and action mapping, on tract and on the native engine, one thread, from a
+//!    standing robot state (RPL's configs on the stand-ins of their models).
 //! 2. Any ONNX model on tract and/or the native engine (`--engine`) against onnxruntime on the
 //!    same inputs, one thread each (`nodes/policy/bench/ort_bench.py`, run with
 //!    `$RPL_VENV/bin/python`): p50 / p99 latency of one inference, and each engine's largest
@@ -158,7 +159,8 @@ fn policy_steps(iters: usize, rpl: &[PathBuf]) -> anyhow::Result<()> {
         let scan = HeightScan {
             x: vec![0.0; 16],
             y: vec![0.0; 10],
-            data: (0..160).map(|i| 0.7 + (i % 7) as f32 * 0.02).collect(),
+            pelvis_z: 0.79,
+            terrain_z: (0..160).map(|i| (i % 7) as f64 * 0.02).collect(),
             ..HeightScan::default()
         };
         let mut times = Vec::with_capacity(iters);

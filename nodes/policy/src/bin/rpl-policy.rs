@@ -5,8 +5,11 @@
 //! upper-body commands (Command QoS), for perceptive models the depth observation
 //! (`node.perception_topic`, Sensor QoS), for privileged teachers the sim's height scan
 //! (`node.height_scan_topic`, Control QoS), and, when it reads either, the bridge's status
-//! (Latched); publishes JointTargets on each `node.outputs` topic (Control QoS) and, on stale
-//! perception, damping requests on `node.bridge_request_topic` (Command QoS). It acts on the
+//! (Latched), and a peer policy's rpl_msgs/PolicyOutput (`node.peer_action_topic`, Control
+//! QoS) when its last action is observed; publishes JointTargets on each `node.outputs` topic
+//! (Control QoS), its own PolicyOutput on `node.action_topic` if set (Control QoS, before the
+//! targets) and, on stale perception, damping requests on `node.bridge_request_topic` (Command
+//! QoS). It acts on the
 //! states whose tick is `first_tick + k * decimation`, so it runs the same in real time and in
 //! sim lockstep. Faults: a stale or non-finite state, a non-finite model output or a missing
 //! depth input produce no targets (the bridge's watchdog takes over); depth or a height scan
@@ -130,6 +133,8 @@ fn main() -> anyhow::Result<()> {
         take_perception(&mut core, &mut depth, &mut scan, &mut status);
         take_peer(&mut core, &mut peer);
         while let Some((s, _)) = state.take() {
+            // A new episode first, so its state waits for its own commands and perception.
+            core.observe_tick(s.tick);
             // Sim lockstep: act only once the commands (and the perception) for this state's
             // time are here.
             let covered = |c: &PolicyNode| {

@@ -25,6 +25,9 @@ use std::{
     sync::OnceLock,
 };
 
+/// Set to skip (not fail) the tests that need the fixtures when Python, onnx or numpy is missing.
+pub const SKIP_ENV: &str = "RPL_SKIP_RPL_FIXTURES";
+
 /// RPL's depth student stand-in: `actor_obs_lower_body` [1, 5761], `actor_obs_upper_body`
 /// [1, 575] -> `action` [1, 29], opset 14 (contract sections 1.2, 1.3, 3.3).
 pub const RPL_STUDENT: &str = "rpl_student_fixture.onnx";
@@ -35,9 +38,10 @@ pub const RPL_TEACHER: &str = "rpl_teacher_fixture.onnx";
 
 /// The path of RPL fixture `name` ([`RPL_STUDENT`] or [`RPL_TEACHER`]), generated on first use.
 ///
-/// Returns None, after printing `skipped: <why>`, when no Python with `onnx` and `numpy` is
-/// available (the caller then returns early). Panics when the script itself fails or `name` is
-/// not one of its outputs: that is a bug, not a missing tool.
+/// Without a Python with `onnx` and `numpy` it panics naming what is missing, or, with
+/// [`SKIP_ENV`] set, returns None after printing `skipped: <why>` (the caller then returns).
+/// Panics when the script itself fails or `name` is not one of its outputs: that is a bug, not
+/// a missing tool.
 pub fn rpl_fixture(name: &str) -> Option<PathBuf> {
     static DIR: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     match DIR.get_or_init(generate) {
@@ -46,10 +50,16 @@ pub fn rpl_fixture(name: &str) -> Option<PathBuf> {
             assert!(path.is_file(), "make_rpl.py made no {name} in {}", dir.display());
             Some(path)
         }
-        Err(why) => {
-            println!("skipped: {why}");
+        // A test harness captures what a passing test prints, so a skip would look like a
+        // pass: without the tools the tests fail, unless the caller says to skip them.
+        Err(why) if std::env::var_os(SKIP_ENV).is_some() => {
+            eprintln!("skipped ({SKIP_ENV} is set): {why}");
             None
         }
+        Err(why) => panic!(
+            "the RPL fixtures need Python with onnx and numpy: {why} (./tests/run sets up \
+             $RPL_VENV; set {SKIP_ENV}=1 to skip these tests instead)"
+        ),
     }
 }
 

@@ -149,6 +149,7 @@ fn status(name: &str, run: &CourseRun, t: f64) -> TaskStatus {
         phase: run.phase().to_string(),
         reason,
         progress: run.progress(),
+        legs_passed: run.legs_passed(),
         elapsed: t,
     }
 }
