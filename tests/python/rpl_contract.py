@@ -49,9 +49,13 @@ def depth_frame(img, miss=100.0):
 
 
 def projected_gravity(q):
+    """holosoma's quat_rotate_inverse(q, (0, 0, -1)) as the contract writes it (IsaacGym's form)."""
     w, u = float(q[0]), np.array(q[1:], dtype=np.float64)
     v = np.array([0.0, 0.0, -1.0])
-    return v * (2.0 * w * w - 1.0) - np.cross(u, v) * w * 2.0 + u * np.dot(u, v) * 2.0
+    a = v * (2.0 * w**2 - 1.0)
+    b = np.cross(u, v) * w * 2.0
+    c = u * np.dot(u, v) * 2.0
+    return a - b + c
 
 
 def actor_frame(ls, cmd, last_action):

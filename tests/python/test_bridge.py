@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from conftest import REPO, bin_dir, next_domain
+from conftest import REPO, bin_dir, next_domain, release_bin_dir
 from cyclone_peer import (
     CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, BridgeStatus_,
     DataReader, DataWriter, DomainParticipant, Header_, IMUState_, JointTargets_, LocomotionCommand_, LowCmd_,
@@ -44,8 +44,8 @@ def matched(writer, timeout=15):
     time.sleep(0.5)
 
 
-def start(name, *args, log=None):
-    return subprocess.Popen([str(bin_dir() / name), *args], stdout=subprocess.DEVNULL,
+def start(name, *args, log=None, bins=None):
+    return subprocess.Popen([str((bins or bin_dir()) / name), *args], stdout=subprocess.DEVNULL,
                             stderr=log or subprocess.DEVNULL)
 
 
@@ -166,13 +166,16 @@ class Recorder(threading.Thread):
 
 
 def test_fault_injection_against_the_sim(tmp_path):
+    # The graph walks in real time: release binaries, as users run it (a debug policy on a
+    # loaded 2-core machine missed its deadlines and the robot fell before the faults began).
+    rel = release_bin_dir()
     domain = next_domain()
     net = ["--network", "loopback", "--domain-id", str(domain)]
-    sim = start("rpl-sim", "--config", str(SIM_CFG), *net, "--set", "sim.mode=realtime")
+    sim = start("rpl-sim", "--config", str(SIM_CFG), *net, "--set", "sim.mode=realtime", bins=rel)
     bridge_args = ["--config", str(BRIDGE_CFG), *net, "--set", "bridge.ramp_time=0.3", "--set", "bridge.auto_start=true",
                    "--set", "bridge.auto_activate=true", "--set", "bridge.remote=false"]
-    bridge = start("rpl-bridge", *bridge_args)
-    policy = start("rpl-policy", "--config", str(POLICY_CFG), *net)
+    bridge = start("rpl-bridge", *bridge_args, bins=rel)
+    policy = start("rpl-policy", "--config", str(POLICY_CFG), *net, bins=rel)
     procs = [sim, bridge, policy]
     try:
         dp = DomainParticipant(domain)
@@ -237,7 +240,7 @@ def test_fault_injection_against_the_sim(tmp_path):
         bridge.wait()
         log_path = tmp_path / "bridge.log"
         log = open(log_path, "w")
-        bridge = start("rpl-bridge", *bridge_args, "--log-format", "json", "--log", "info", log=log)
+        bridge = start("rpl-bridge", *bridge_args, "--log-format", "json", "--log", "info", log=log, bins=rel)
         procs[1] = bridge
         # Its first transition, from its log: the robot lies where damping let it down, so the
         # ramp may last only until the tilt check sends it back to damping, too briefly for the

@@ -215,11 +215,17 @@ impl ObservationBuilder {
                 }
                 Source::GravityFromQuaternion => {
                     let [w, x, y, z] = s.quaternion.map(f64::from);
-                    // v (2w^2 - 1) - 2w (u x v) + 2u (u . v) with v = (0, 0, -1): every product
-                    // of the f32 inputs is exact in f64, the sums round as numpy's do.
-                    put(0, 2.0 * w * y - 2.0 * x * z);
-                    put(1, -2.0 * w * x - 2.0 * y * z);
-                    put(2, -(2.0 * w * w - 1.0) - 2.0 * z * z);
+                    // holosoma's quat_rotate_inverse step by step, `a - b + c` with
+                    // a = v (2 w^2 - 1), b = (u x v) w 2, c = u (u . v) 2 and v = (0, 0, -1),
+                    // so every rounding and every signed zero is numpy's.
+                    let u = [x, y, z];
+                    let v = [0.0, 0.0, -1.0];
+                    let k = 2.0 * (w * w) - 1.0;
+                    let cross = [y * v[2] - z * v[1], z * v[0] - x * v[2], x * v[1] - y * v[0]];
+                    let dot = x * v[0] + y * v[1] + z * v[2];
+                    for i in 0..3 {
+                        put(i, v[i] * k - cross[i] * w * 2.0 + u[i] * dot * 2.0);
+                    }
                 }
                 Source::CommandLinVel => {
                     put(0, f64::from(c.vx));
