@@ -7,6 +7,8 @@
 //!   awareness (kp * error within the motor limit), attitude protection, target and state
 //!   watchdogs; malformed or non-finite inputs are refused and counted, never forwarded.
 //! - [`config`]: its configuration and the URDF limits.
+//! - [`node::BridgeLoop`]: the node's loop over any `rpl_runtime::Io` (DDS or the in-memory
+//!   bus).
 //! - The `rpl-bridge` node: LowState in, RobotState out for the policies, one LowCmd per LowState
 //!   (waiting, in sim lockstep, for the targets computed from that tick's state), status out,
 //!   requests in from a topic and from the G1's wireless remote.
@@ -15,6 +17,7 @@
 
 pub mod bridge;
 pub mod config;
+pub mod node;
 
 /// Errors of the bridge.
 #[derive(Debug, thiserror::Error)]

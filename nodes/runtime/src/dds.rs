@@ -293,14 +293,25 @@ impl Qos {
         }
     }
 
+    /// The reader's keep-last depth (the in-memory bus's queue per reader too).
+    pub fn reader_depth(self) -> usize {
+        match self {
+            Qos::Sensor => 5,
+            Qos::Control => 8,
+            Qos::Command => 10,
+            Qos::Latched => 1,
+            Qos::Monitor => 1024,
+        }
+    }
+
     /// The reader's profile.
     pub fn reader(self) -> QosProfile {
         let base = QosProfile::subscription_default();
+        let depth = self.reader_depth();
         match self {
-            Qos::Sensor => base.history(History::KeepLast { depth: 5 }),
-            Qos::Control => base.history(History::KeepLast { depth: 8 }),
+            Qos::Sensor | Qos::Control => base.history(History::KeepLast { depth }),
             Qos::Monitor => {
-                base.reliability(Reliability::BestEffort).history(History::KeepLast { depth: 1024 })
+                base.reliability(Reliability::BestEffort).history(History::KeepLast { depth })
             }
             Qos::Command | Qos::Latched => self.writer(),
         }

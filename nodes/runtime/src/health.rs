@@ -1,7 +1,7 @@
 //! The heartbeat every node publishes on `/rpl/health` (rpl_msgs/NodeHealth), about once per
 //! period, so a supervisor or a user can see that the node's main loop runs and what it counted.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use rpl_msgs::{builtin_interfaces::Time, rpl_msgs::NodeHealth, std_msgs::Header};
 
@@ -12,15 +12,16 @@ pub const HEALTH_TOPIC: &str = "/rpl/health";
 #[derive(Debug)]
 pub struct Heartbeat {
     period: Duration,
-    started: Instant,
-    next_due: Instant,
+    started: Duration,
+    next_due: Duration,
     beats: u64,
     msg: NodeHealth,
 }
 
 impl Heartbeat {
-    /// A heartbeat for `node` every `period`, the first due at `now`.
-    pub fn new(node: &str, period: Duration, now: Instant) -> Heartbeat {
+    /// A heartbeat for `node` every `period`, the first due at `now` (times are monotonic, from
+    /// any fixed origin: wall time since the node started, or a bus's virtual time).
+    pub fn new(node: &str, period: Duration, now: Duration) -> Heartbeat {
         Heartbeat {
             period,
             started: now,
@@ -31,15 +32,15 @@ impl Heartbeat {
     }
 
     /// Time until the next heartbeat is due (zero if overdue).
-    pub fn until_due(&self, now: Instant) -> Duration {
-        self.next_due.saturating_duration_since(now)
+    pub fn until_due(&self, now: Duration) -> Duration {
+        self.next_due.saturating_sub(now)
     }
 
     /// The heartbeat to publish, if one is due at `now`. `counters` are copied in, names are
     /// only re-allocated when they change.
     pub fn poll(
         &mut self,
-        now: Instant,
+        now: Duration,
         stamp: Time,
         level: u8,
         message: &str,
@@ -59,7 +60,7 @@ impl Heartbeat {
     /// counters are seen).
     pub fn force(
         &mut self,
-        now: Instant,
+        now: Duration,
         stamp: Time,
         level: u8,
         message: &str,
@@ -70,7 +71,7 @@ impl Heartbeat {
 
     fn build(
         &mut self,
-        now: Instant,
+        now: Duration,
         stamp: Time,
         level: u8,
         message: &str,
@@ -82,7 +83,7 @@ impl Heartbeat {
         if m.message != message {
             m.message = message.to_string();
         }
-        m.uptime = now.duration_since(self.started).as_secs_f64();
+        m.uptime = now.saturating_sub(self.started).as_secs_f64();
         let names_same = m.counter_names.len() == counters.len()
             && m.counter_names.iter().zip(counters).all(|(a, (b, _))| a == b);
         if !names_same {
@@ -102,7 +103,7 @@ mod tests {
 
     #[test]
     fn beats_once_per_period_with_counters() {
-        let t0 = Instant::now();
+        let t0 = Duration::from_secs(7);
         let mut h = Heartbeat::new("/rpl/bridge", Duration::from_secs(1), t0);
         let m = h.poll(t0, Time::default(), 0, "ok", &[("rx", 1)]).expect("first is due").clone();
         assert_eq!(

@@ -10,6 +10,9 @@
 //!   waiting for input without spinning; [`doorbell`]: a node's own threads waking its loop. [`logging`]: `tracing` as text or JSON.
 //!   [`health`]: the `/rpl/health` heartbeat.
 //! - [`RplNode`]: all of the above assembled for a node's `main`.
+//! - [`io`]: the node-loop contract ([`Io`], [`NodeLoop`]) and its DDS driver [`run_dds`];
+//!   [`bus`]: the in-memory transport and [`bus::Graph`], many loops in one thread on a
+//!   virtual clock.
 //!
 //! What it does not do: no node logic. Node cores are pure libraries that take their inputs and
 //! `now` as arguments; only their `main`s use this crate.
@@ -31,12 +34,14 @@
 //! # Ok(()) }
 //! ```
 
+pub mod bus;
 pub mod cdr;
 mod clock;
 pub mod config;
 pub mod dds;
 pub mod doorbell;
 pub mod health;
+pub mod io;
 pub mod logging;
 mod node;
 pub mod paths;
@@ -46,6 +51,7 @@ mod shutdown;
 
 pub use clock::Clock;
 pub use dds::Qos;
+pub use io::{DdsIo, Io, LoopError, Next, NodeLoop, run_dds};
 pub use node::{CommonArgs, RplNode, RuntimeConfig};
 pub use pubsub::{Publisher, SampleInfo, Subscription};
 pub use shutdown::{Shutdown, Waiter, Wake};

@@ -112,6 +112,7 @@ pub struct RplNode {
     node: Node,
     health: Publisher<NodeHealth>,
     heartbeat: Heartbeat,
+    epoch: Instant,
     clock: Clock,
     shutdown: Shutdown,
     clock_thread: Option<std::thread::JoinHandle<()>>,
@@ -154,7 +155,8 @@ impl RplNode {
         let period = Duration::from_secs_f64(config.heartbeat_period);
         tracing::info!(node = %fq, domain_id, ?network, sim_time = use_sim_time, "node started");
         Ok(RplNode {
-            heartbeat: Heartbeat::new(&fq, period, Instant::now()),
+            heartbeat: Heartbeat::new(&fq, period, Duration::ZERO),
+            epoch: Instant::now(),
             node,
             health,
             clock,
@@ -231,13 +233,14 @@ impl RplNode {
 
     /// Time until the next heartbeat; use it to bound waits.
     pub fn until_heartbeat(&self) -> Duration {
-        self.heartbeat.until_due(Instant::now())
+        self.heartbeat.until_due(self.epoch.elapsed())
     }
 
     /// Publishes a heartbeat if one is due.
     pub fn heartbeat(&mut self, level: u8, message: &str, counters: &[(&str, u64)]) {
         let stamp = self.clock.now();
-        if let Some(msg) = self.heartbeat.poll(Instant::now(), stamp, level, message, counters)
+        if let Some(msg) =
+            self.heartbeat.poll(self.epoch.elapsed(), stamp, level, message, counters)
             && let Err(e) = self.health.publish(msg.clone())
         {
             tracing::debug!(error = %e, "heartbeat not sent");
@@ -248,7 +251,7 @@ impl RplNode {
     /// node stops, so supervisors see what it counted to the end.
     pub fn final_heartbeat(&mut self, message: &str, counters: &[(&str, u64)]) {
         let stamp = self.clock.now();
-        let msg = self.heartbeat.force(Instant::now(), stamp, 0, message, counters).clone();
+        let msg = self.heartbeat.force(self.epoch.elapsed(), stamp, 0, message, counters).clone();
         if let Err(e) = self.health.publish(msg) {
             tracing::debug!(error = %e, "final heartbeat not sent");
         }

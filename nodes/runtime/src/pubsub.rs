@@ -6,7 +6,9 @@ use ros2_client::Node;
 use rpl_msgs::{RosMessage, builtin_interfaces::Time};
 
 use crate::{
-    RuntimeError,
+    Clock, RuntimeError,
+    bus::Bus,
+    cdr,
     dds::{Qos, create_topic},
     shm::{ShmNode, ShmPublisher, ShmSubscription},
 };
@@ -21,6 +23,14 @@ pub struct SampleInfo {
 enum PubInner<M: RosMessage> {
     Dds(Box<ros2_client::Publisher<M>>),
     Shm(Box<ShmPublisher<M>>),
+    Bus(Box<BusPublisher>),
+}
+
+struct BusPublisher {
+    bus: Bus,
+    topic: usize,
+    latched: bool,
+    clock: Clock,
 }
 
 /// A typed publisher that counts failed writes.
@@ -46,6 +56,11 @@ impl<M: RosMessage> Publisher<M> {
         Ok(Self::with(PubInner::Shm(Box::new(ShmPublisher::new(node, topic)?)), topic))
     }
 
+    /// A publisher into topic `id` of an in-memory bus (see [`crate::bus::BusIo`]).
+    pub(crate) fn bus(bus: Bus, id: usize, topic: &str, latched: bool, clock: Clock) -> Self {
+        Self::with(PubInner::Bus(Box::new(BusPublisher { bus, topic: id, latched, clock })), topic)
+    }
+
     fn with(inner: PubInner<M>, topic: &str) -> Self {
         Publisher { inner, topic: topic.to_string(), sent: 0, failed: 0 }
     }
@@ -59,6 +74,15 @@ impl<M: RosMessage> Publisher<M> {
                 message: e.to_string(),
             }),
             PubInner::Shm(p) => p.publish(&msg),
+            PubInner::Bus(p) => match cdr::encode(&msg) {
+                Ok(bytes) => {
+                    p.bus.publish_bytes(p.topic, bytes, p.clock.now(), p.latched);
+                    Ok(())
+                }
+                Err(e) => {
+                    Err(RuntimeError::Publish { topic: self.topic.clone(), message: e.to_string() })
+                }
+            },
         };
         match result {
             Ok(()) => self.sent += 1,
@@ -91,6 +115,7 @@ impl<M: RosMessage> Publisher<M> {
 enum SubInner<M: RosMessage> {
     Dds(Box<ros2_client::Subscription<M>>),
     Shm(Box<ShmSubscription<M>>),
+    Bus(Bus, usize),
 }
 
 /// A typed subscription. Samples that do not decode are skipped and counted, never returned.
@@ -116,6 +141,11 @@ impl<M: RosMessage> Subscription<M> {
         Ok(Self::with(SubInner::Shm(Box::new(ShmSubscription::new(node, topic)?)), topic))
     }
 
+    /// A subscription reading queue `reader` of an in-memory bus.
+    pub(crate) fn bus(bus: Bus, reader: usize, topic: &str) -> Self {
+        Self::with(SubInner::Bus(bus, reader), topic)
+    }
+
     fn with(inner: SubInner<M>, topic: &str) -> Self {
         Subscription { inner, topic: topic.to_string(), received: 0, malformed: 0 }
     }
@@ -126,6 +156,7 @@ impl<M: RosMessage> Subscription<M> {
         let got = match &mut self.inner {
             SubInner::Dds(sub) => take_dds(sub, &self.topic, &mut self.malformed),
             SubInner::Shm(sub) => sub.take(),
+            SubInner::Bus(bus, reader) => take_bus(bus, *reader, &self.topic, &mut self.malformed),
         };
         if got.is_some() {
             self.received += 1;
@@ -152,7 +183,7 @@ impl<M: RosMessage> Subscription<M> {
         self.malformed
             + match &self.inner {
                 SubInner::Shm(s) => s.malformed(),
-                SubInner::Dds(_) => 0,
+                SubInner::Dds(_) | SubInner::Bus(..) => 0,
             }
     }
 
@@ -173,8 +204,30 @@ impl<M: RosMessage> Subscription<M> {
                 let fd = sub.raw_fd();
                 waiter.register_source(&mut mio::unix::SourceFd(&fd))
             }
+            SubInner::Bus(..) => Err(RuntimeError::Topic {
+                topic: self.topic.clone(),
+                message: "a bus subscription wakes its graph, not a waiter".into(),
+            }),
         }
     }
+}
+
+fn take_bus<M: RosMessage>(
+    bus: &Bus,
+    reader: usize,
+    topic: &str,
+    malformed: &mut u64,
+) -> Option<(M, SampleInfo)> {
+    while let Some((bytes, stamp)) = bus.take_bytes(reader) {
+        match cdr::decode::<M>(&bytes) {
+            Ok(m) => return Some((m, SampleInfo { source_time: Some(stamp) })),
+            Err(e) => {
+                *malformed += 1;
+                tracing::warn!(topic, error = %e, "dropped undecodable sample");
+            }
+        }
+    }
+    None
 }
 
 fn take_dds<M: RosMessage>(
