@@ -8,7 +8,8 @@ reference rollouts of the original Python deploy logic.
 - Any scenario, not only those: a multi-segment tour (stand, walk, turn, side-step, back up,
   crouch, wave) matches an independent Python deploy loop written from the policy's SPEC.md
   (falcon_deploy.py: mujoco + onnxruntime) within the same bounds.
-- The same run twice gives byte-identical trajectory files.
+- The same run twice gives byte-identical trajectory files, and `rpl-graph` (the same node
+  loops in one process on the in-memory bus, no DDS) gives the very bytes of each lockstep run.
 - Real time: the same scenarios do not fall, and the summary reports the control-loop timing.
 - Killing any one node mid-run ends in a safe state and a failed run naming the node; killing the
   launcher itself leaves no node behind.
@@ -110,6 +111,25 @@ def test_lockstep_runs_reproduce_the_reference(case, tmp_root):
           f"{summary['motion']['fwd']:.2f} m forward, wall {summary['wall_time']:.1f} s")
 
 
+def graph_run(out_dir, *args):
+    """Runs the profile in one process with rpl-graph; returns trajectory.csv's bytes."""
+    p = subprocess.run([str(bin_dir() / "rpl-graph"), "--out", str(out_dir), *args],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, (p.stdout + p.stderr)[-4000:]
+    print(p.stdout.strip())
+    return (Path(out_dir) / "trajectory.csv").read_bytes()
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_in_process_graph_gives_the_dds_runs_bytes(case, tmp_root):
+    run_dir, code, _, out = lockstep_run(case, tmp_root)
+    assert code == 0, out[-4000:]
+    profile, scenario, _ = CASES[case]
+    got = graph_run(tmp_root / f"graph-{case}", "--profile", profile, "--scenario", scenario)
+    want = (run_dir / "trajectory.csv").read_bytes()
+    assert len(want) > 10_000 and got == want, "in-process == multi-process DDS, bit for bit"
+
+
 def test_any_scenario_matches_the_independent_deploy_loop(tmp_root):
     import falcon_deploy
     run_dir = tmp_root / "tour"
@@ -125,6 +145,9 @@ def test_any_scenario_matches_the_independent_deploy_loop(tmp_root):
     assert dxy[-1] < 0.02 and rms < 0.02
     # The tour turns (> 1 rad), side-steps and walks back: it is not one of the reference cases.
     assert abs(summary["motion"]["yaw_change"]) > 1.0
+    # In one process on the bus: the same bytes.
+    graph = graph_run(tmp_root / "graph-tour", "--profile", "falcon_sim", "--scenario", "falcon_tour")
+    assert graph == (run_dir / "trajectory.csv").read_bytes()
 
 
 def test_the_same_run_twice_gives_identical_trajectories(tmp_root):

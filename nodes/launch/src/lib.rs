@@ -25,6 +25,7 @@ pub mod monitor;
 pub mod profile;
 pub mod summary;
 pub mod supervise;
+pub mod watch;
 
 /// Motors of the G1 29-DoF.
 pub const G1_MOTORS: usize = 29;

@@ -279,6 +279,43 @@ impl Profile {
     }
 }
 
+/// The source tree's config folder (profiles and scenarios by name): `$RPL_ROOT/config` (the
+/// tree `launch_scripts/setup.sh` runs from), else the tree this crate was built from (which a
+/// target dir shared by several clones may have built from another clone).
+pub fn config_root() -> PathBuf {
+    std::env::var_os("RPL_ROOT")
+        .map(|r| PathBuf::from(r).join("config"))
+        .filter(|p| p.is_dir())
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
+}
+
+/// `arg` as a file, else the config named so in `config/<folder>/` (`falcon_sim` ->
+/// `config/launch/falcon_sim.yaml`); the error lists the known names.
+pub fn resolve(arg: &str, folder: &str) -> Result<PathBuf, LaunchError> {
+    let p = PathBuf::from(arg);
+    if p.is_file() {
+        return Ok(p);
+    }
+    let named = config_root().join(folder).join(format!("{arg}.yaml"));
+    if named.is_file() {
+        return Ok(named);
+    }
+    let have: Vec<String> = std::fs::read_dir(config_root().join(folder))
+        .map(|d| {
+            let mut v: Vec<String> = d
+                .filter_map(|e| e.ok())
+                .filter_map(|e| e.file_name().to_str()?.strip_suffix(".yaml").map(String::from))
+                .collect();
+            v.sort();
+            v
+        })
+        .unwrap_or_default();
+    Err(LaunchError::Config {
+        key: arg.to_string(),
+        reason: format!("no such file and no {folder} named so (known: {})", have.join(", ")),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

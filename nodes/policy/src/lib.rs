@@ -11,6 +11,8 @@
 //!   a model whose inputs do not match its spec is refused with a message naming the input.
 //! - [`Policy`]: one control step = check inputs, build observations, infer, check outputs,
 //!   map to targets. Non-finite values never leave it.
+//! - [`node_loop::PolicyLoop`]: the node's loop over any `rpl_runtime::Io` (DDS or the
+//!   in-memory bus).
 //! - The `rpl-policy` node runs a policy on `/rpl/state` (and the commands), publishing
 //!   `/rpl/action/*` targets stamped with the state they came from.
 //!
@@ -21,6 +23,7 @@ pub mod dump;
 pub mod engine;
 pub mod native;
 pub mod node;
+pub mod node_loop;
 pub mod obs;
 mod policy;
 pub mod spec;

@@ -166,8 +166,7 @@ impl Default for Bus {
 impl Bus {
     /// An empty bus at virtual time zero; its sim clock has no time until `/clock` is published.
     pub fn new() -> Bus {
-        let virtual_wall = Clock::sim();
-        virtual_wall.set_sim_time(Time::default());
+        let virtual_wall = Clock::manual();
         Bus {
             inner: Arc::new(Mutex::new(Inner {
                 now: Duration::ZERO,
@@ -220,7 +219,7 @@ impl Bus {
         if t > g.now {
             g.now = t;
             let wall = Time::from_nanos(i64::try_from(t.as_nanos()).unwrap_or(i64::MAX));
-            g.virtual_wall.set_sim_time(wall);
+            g.virtual_wall.set_manual(wall);
         }
     }
 
@@ -385,9 +384,11 @@ pub enum GraphError {
         /// Its error.
         source: LoopError,
     },
-    /// Nodes kept stepping at one instant without time moving (a loop that always asks to be
-    /// stepped now, or two nodes echoing each other).
-    #[error("no progress: {steps} steps at virtual time {at:?} (last stepped: {node})")]
+    /// Nodes kept stepping at one instant without publishing anything (a loop that always asks
+    /// to be stepped now).
+    #[error(
+        "no progress: {steps} steps without a sample at virtual time {at:?} (last stepped: {node})"
+    )]
     Livelock {
         /// Steps taken at that instant.
         steps: u64,
@@ -425,8 +426,9 @@ pub struct Graph<'a> {
     steps: u64,
 }
 
-/// Steps at one instant after which [`Graph::run`] reports a livelock.
-const LIVELOCK_STEPS: u64 = 1_000_000;
+/// Steps at one instant without a sample after which [`Graph::run`] reports a livelock. (A
+/// lockstep graph legitimately runs for ever at one instant: its nodes keep publishing.)
+const LIVELOCK_STEPS: u64 = 100_000;
 
 impl<'a> Graph<'a> {
     /// A graph on `bus`.
@@ -490,7 +492,8 @@ impl<'a> Graph<'a> {
     fn run_inner(&mut self, limit: Option<Duration>) -> Result<GraphEnd, GraphError> {
         loop {
             let now = self.bus.now();
-            let mut at_instant = 0u64;
+            let mut idle_steps = 0u64;
+            let mut published = self.bus.published();
             loop {
                 let mut stepped = false;
                 for e in self.nodes.iter_mut().filter(|e| !e.finished) {
@@ -501,7 +504,7 @@ impl<'a> Graph<'a> {
                     }
                     stepped = true;
                     self.steps += 1;
-                    at_instant += 1;
+                    idle_steps += 1;
                     e.next =
                         e.lp.step(&mut e.io)
                             .map_err(|source| GraphError::Node { node: e.name.clone(), source })?;
@@ -514,9 +517,13 @@ impl<'a> Graph<'a> {
                             return Ok(GraphEnd::Done(e.name.clone()));
                         }
                     }
-                    if at_instant > LIVELOCK_STEPS {
+                    let now_published = self.bus.published();
+                    if now_published != published {
+                        (published, idle_steps) = (now_published, 0);
+                    }
+                    if idle_steps > LIVELOCK_STEPS {
                         return Err(GraphError::Livelock {
-                            steps: at_instant,
+                            steps: idle_steps,
                             at: now,
                             node: e.name.clone(),
                         });
@@ -695,5 +702,48 @@ mod tests {
         g.add("spin", io(&bus, "/spin"), Box::new(Spinner), false);
         let e = g.run(None).expect_err("livelock");
         assert!(matches!(e, GraphError::Livelock { ref node, .. } if node == "spin"), "{e}");
+    }
+
+    /// Answers each number with the next one until `last`, at one instant (a lockstep pair).
+    struct Echo {
+        out: Publisher<StringMsg>,
+        inp: Subscription<StringMsg>,
+        last: u64,
+        start: bool,
+    }
+
+    impl<I: Io> NodeLoop<I> for Echo {
+        fn step(&mut self, _io: &mut I) -> Result<Next, LoopError> {
+            if std::mem::take(&mut self.start) {
+                self.out.publish(StringMsg { data: "0".into() })?;
+            }
+            while let Some((m, _)) = self.inp.take() {
+                let n: u64 = m.data.parse()?;
+                if n >= self.last {
+                    return Ok(Next::Done);
+                }
+                self.out.publish(StringMsg { data: (n + 1).to_string() })?;
+            }
+            Ok(Next::Input)
+        }
+    }
+
+    #[test]
+    fn a_lockstep_pair_runs_at_one_instant_past_the_livelock_limit() {
+        let bus = Bus::new();
+        let mut g = Graph::new(bus.clone());
+        for (name, out, inp, start) in [("/a", "/ab", "/ba", true), ("/b", "/ba", "/ab", false)] {
+            let mut io = io(&bus, name);
+            let e = Echo {
+                out: io.publisher(out, Qos::Command).expect("pub"),
+                inp: io.subscription(inp, Qos::Command).expect("sub"),
+                last: 3 * LIVELOCK_STEPS,
+                start,
+            };
+            g.add(name, io, Box::new(e), true);
+        }
+        assert!(matches!(g.run(None).expect("run"), GraphEnd::Done(_)));
+        assert!(g.steps() > 3 * LIVELOCK_STEPS);
+        assert_eq!(bus.now(), Duration::ZERO);
     }
 }

@@ -20,7 +20,14 @@ pub struct Clock {
 #[derive(Debug)]
 enum Inner {
     Wall,
-    Sim { ns: AtomicI64, valid: AtomicBool },
+    Sim {
+        ns: AtomicI64,
+        valid: AtomicBool,
+    },
+    /// Wall time that a driver sets (the in-memory bus's virtual time): not sim time.
+    Manual {
+        ns: AtomicI64,
+    },
 }
 
 impl Clock {
@@ -37,6 +44,19 @@ impl Clock {
         }
     }
 
+    /// A wall clock that only [`Clock::set_manual`] moves (the in-memory bus's virtual time, for
+    /// nodes that do not use sim time), at zero.
+    pub fn manual() -> Clock {
+        Clock { inner: Arc::new(Inner::Manual { ns: AtomicI64::new(0) }) }
+    }
+
+    /// Sets a manual clock. No effect on the other kinds.
+    pub fn set_manual(&self, t: Time) {
+        if let Inner::Manual { ns } = &*self.inner {
+            ns.store(t.as_nanos(), Ordering::Release);
+        }
+    }
+
     /// Whether this is sim time.
     pub fn is_sim(&self) -> bool {
         matches!(*self.inner, Inner::Sim { .. })
@@ -46,7 +66,7 @@ impl Clock {
     /// message arrived.
     pub fn is_valid(&self) -> bool {
         match &*self.inner {
-            Inner::Wall => true,
+            Inner::Wall | Inner::Manual { .. } => true,
             Inner::Sim { valid, .. } => valid.load(Ordering::Acquire),
         }
     }
@@ -58,7 +78,7 @@ impl Clock {
                 .duration_since(UNIX_EPOCH)
                 .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
                 .unwrap_or(0),
-            Inner::Sim { ns, .. } => ns.load(Ordering::Acquire),
+            Inner::Sim { ns, .. } | Inner::Manual { ns } => ns.load(Ordering::Acquire),
         }
     }
 

@@ -171,12 +171,57 @@ impl Io for DdsIo<'_> {
     }
 }
 
-/// Runs `lp` as the node's process: steps it, waits with [`DdsIo::wait_until`] for what it asked,
-/// until it is done or shutdown is requested, then calls [`NodeLoop::finish`].
+/// A node's own endpoints, for a driver that waits itself (registers subscriptions with its own
+/// waiter): `rpl-launch`, which also supervises processes.
+impl Io for RplNode {
+    fn publisher<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Publisher<M>, RuntimeError> {
+        RplNode::publisher(self, topic, qos)
+    }
+
+    fn subscription<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<Subscription<M>, RuntimeError> {
+        RplNode::subscription(self, topic, qos)
+    }
+
+    fn clock(&self) -> &Clock {
+        RplNode::clock(self)
+    }
+
+    fn mono(&self) -> Duration {
+        self.uptime()
+    }
+
+    fn writers(&self, topic: &str) -> Result<usize, RuntimeError> {
+        dds::discovered_writers(self.context(), topic)
+    }
+
+    fn readers(&self, topic: &str) -> Result<usize, RuntimeError> {
+        dds::discovered_readers(self.context(), topic)
+    }
+
+    fn heartbeat(&mut self, level: u8, message: &str, counters: &[(&str, u64)]) {
+        RplNode::heartbeat(self, level, message, counters);
+    }
+
+    fn final_heartbeat(&mut self, message: &str, counters: &[(&str, u64)]) {
+        RplNode::final_heartbeat(self, message, counters);
+    }
+}
+
+/// Runs a loop as the node's process: `make` opens its endpoints; then it is stepped, waiting
+/// with [`DdsIo::wait_until`] for what it asked, until it is done or shutdown is requested, and
+/// finished with [`NodeLoop::finish`] (also after an error). Returns the finished loop.
 pub fn run_dds<L>(
     node: &mut RplNode,
     make: impl FnOnce(&mut DdsIo) -> Result<L, LoopError>,
-) -> Result<(), LoopError>
+) -> Result<L, LoopError>
 where
     L: for<'a> NodeLoop<DdsIo<'a>>,
 {
@@ -184,7 +229,7 @@ where
     let mut lp = make(&mut io)?;
     let result = drive(&mut io, &mut lp);
     let finished = lp.finish(&mut io);
-    result.and(finished)
+    result.and(finished).map(|()| lp)
 }
 
 fn drive<'a, L: NodeLoop<DdsIo<'a>>>(io: &mut DdsIo<'a>, lp: &mut L) -> Result<(), LoopError> {

@@ -231,6 +231,11 @@ impl RplNode {
         self.domain_id
     }
 
+    /// Time since the node started (monotonic).
+    pub fn uptime(&self) -> Duration {
+        self.epoch.elapsed()
+    }
+
     /// Time until the next heartbeat; use it to bound waits.
     pub fn until_heartbeat(&self) -> Duration {
         self.heartbeat.until_due(self.epoch.elapsed())

@@ -12,6 +12,7 @@
 //! What it does not do: no teleoperation; feedback only from the sim's ground truth (courses).
 
 pub mod course;
+pub mod node;
 
 use std::collections::BTreeMap;
 

@@ -12,22 +12,16 @@ use std::{
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_launch::{
-    G1_JOINTS,
-    monitor::{Command, Monitor, Pelvis, csv_header, csv_line},
     profile::{NodeCommand, Pace, Profile, Role, RunOptions, Target},
     summary::{
         BridgeSeen, Dropped, NodeEnd, Outcome, Summary, TaskSeen, Transition, is_drop_counter,
     },
     supervise::{Proc, describe, find_bin, stop_all},
+    watch::MonitorLoop,
 };
 use rpl_msgs::{
-    builtin_interfaces::Time,
-    nav_msgs::Odometry,
-    rpl_msgs::{
-        BridgeRequest, BridgeStatus, JointTargets, LocomotionCommand, NodeHealth, TaskStatus,
-    },
+    rpl_msgs::{BridgeRequest, BridgeStatus, NodeHealth, TaskStatus},
     std_msgs::Header,
-    unitree_hg::{LowCmd, LowState},
 };
 use rpl_runtime::{
     CommonArgs, Publisher, Qos, RplNode, RuntimeConfig, Subscription, Wake, dds::Network,
@@ -89,36 +83,8 @@ struct Args {
     log: Option<String>,
 }
 
-/// The source tree's config folder (profiles and scenarios by name): `$RPL_ROOT/config` (the
-/// tree `launch_scripts/setup.sh` runs from), else the tree this binary was built from (which a
-/// target dir shared by several clones may have built from another clone).
-fn config_root() -> PathBuf {
-    std::env::var_os("RPL_ROOT")
-        .map(|r| PathBuf::from(r).join("config"))
-        .filter(|p| p.is_dir())
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"))
-}
-
 fn resolve(arg: &str, folder: &str) -> anyhow::Result<PathBuf> {
-    let p = PathBuf::from(arg);
-    if p.is_file() {
-        return Ok(p);
-    }
-    let named = config_root().join(folder).join(format!("{arg}.yaml"));
-    if named.is_file() {
-        return Ok(named);
-    }
-    let have: Vec<String> = std::fs::read_dir(config_root().join(folder))
-        .map(|d| {
-            let mut v: Vec<String> = d
-                .filter_map(|e| e.ok())
-                .filter_map(|e| e.file_name().to_str()?.strip_suffix(".yaml").map(String::from))
-                .collect();
-            v.sort();
-            v
-        })
-        .unwrap_or_default();
-    bail!("{arg}: no such file and no {folder} named so (known: {})", have.join(", "))
+    Ok(rpl_launch::profile::resolve(arg, folder)?)
 }
 
 /// `YYYYMMDD-HHMMSS` (UTC) of `t`.
@@ -143,7 +109,7 @@ fn git_revision() -> String {
     let git = |args: &[&str]| {
         std::process::Command::new("git")
             .arg("-C")
-            .arg(config_root())
+            .arg(rpl_launch::profile::config_root())
             .args(args)
             .output()
             .ok()
@@ -171,11 +137,6 @@ fn state_name(s: u8) -> &'static str {
 }
 
 struct Topics {
-    lowstate: Subscription<LowState>,
-    lowcmd: Subscription<LowCmd>,
-    truth: Option<Subscription<Odometry>>,
-    targets: Vec<Subscription<JointTargets>>,
-    loco: Subscription<LocomotionCommand>,
     status: Subscription<BridgeStatus>,
     health: Subscription<NodeHealth>,
     task: Subscription<TaskStatus>,
@@ -184,9 +145,8 @@ struct Topics {
 
 /// Everything the launcher learns while the run goes.
 struct Watch {
-    monitor: Monitor,
+    monitor: MonitorLoop,
     csv: std::io::BufWriter<std::fs::File>,
-    format: rpl_launch::monitor::TrajectoryFormat,
     health: BTreeMap<String, NodeHealth>,
     bridge: Option<BridgeSeen>,
     bridge_state: Option<u8>,
@@ -198,56 +158,11 @@ struct Watch {
     task: Option<TaskStatus>,
 }
 
-fn secs(t: Option<Time>) -> Option<f64> {
-    t.map(|t| t.as_secs_f64())
-}
-
 impl Watch {
     fn drain(&mut self, io: &mut Topics) {
-        while let Some((s, info)) = io.lowstate.take() {
+        self.monitor.drain();
+        if self.monitor.states() > 0 {
             self.first_state.get_or_insert_with(Instant::now);
-            let q: Vec<f32> = s.motor_state.iter().map(|m| m.q).collect();
-            self.monitor.lowstate(s.tick, &q, secs(info.source_time));
-        }
-        if let Some(truth) = io.truth.as_mut() {
-            while let Some((o, _)) = truth.take() {
-                let p = &o.pose.pose;
-                let (l, a) = (&o.twist.twist.linear, &o.twist.twist.angular);
-                self.monitor.pelvis(
-                    o.header.stamp.as_secs_f64(),
-                    Pelvis {
-                        position: [p.position.x, p.position.y, p.position.z],
-                        orientation: [
-                            p.orientation.w,
-                            p.orientation.x,
-                            p.orientation.y,
-                            p.orientation.z,
-                        ],
-                        linear_velocity: [l.x, l.y, l.z],
-                        angular_velocity: [a.x, a.y, a.z],
-                    },
-                );
-            }
-        }
-        for (i, sub) in io.targets.iter_mut().enumerate() {
-            while let Some((t, info)) = sub.take() {
-                self.monitor.targets(i, t.state_tick, secs(info.source_time));
-            }
-        }
-        while let Some((_, info)) = io.lowcmd.take() {
-            self.monitor.lowcmd(secs(info.source_time));
-        }
-        while let Some((c, _)) = io.loco.take() {
-            self.monitor.command(
-                c.header.stamp.as_secs_f64(),
-                Command {
-                    walk: c.mode == LocomotionCommand::MODE_WALK,
-                    vx: f64::from(c.vx),
-                    vy: f64::from(c.vy),
-                    yaw_rate: f64::from(c.yaw_rate),
-                    base_height: f64::from(c.base_height),
-                },
-            );
         }
         while let Some((st, _)) = io.status.take() {
             let b = self.bridge.get_or_insert_with(BridgeSeen::default);
@@ -255,7 +170,7 @@ impl Watch {
                 self.bridge_state = Some(st.state);
                 b.transitions.push(Transition {
                     wall: self.started.elapsed().as_secs_f64(),
-                    sim_time: self.monitor.sim_time(),
+                    sim_time: self.monitor.monitor().sim_time(),
                     state: state_name(st.state).into(),
                     reason: st.reason.clone(),
                 });
@@ -269,9 +184,9 @@ impl Watch {
         while let Some((t, _)) = io.task.take() {
             self.task = Some(t);
         }
-        while let Some(row) = self.monitor.take_row() {
+        for line in self.monitor.take_lines() {
             if self.csv_error.is_none()
-                && let Err(e) = writeln!(self.csv, "{}", csv_line(self.format, &row))
+                && let Err(e) = writeln!(self.csv, "{line}")
             {
                 self.csv_error = Some(e.to_string());
             }
@@ -398,35 +313,15 @@ fn run() -> anyhow::Result<ExitCode> {
     };
     let mut node = RplNode::start("/rpl", "launch", &RuntimeConfig::default(), &common)?;
     let m = &profile.monitor;
+    let mut monitor = MonitorLoop::new(m.clone(), sim, &mut node)?;
     let mut io = Topics {
-        lowstate: node.subscription("rt/lowstate", Qos::Monitor)?,
-        lowcmd: node.subscription("rt/lowcmd", Qos::Monitor)?,
-        truth: if sim {
-            Some(node.subscription("/rpl/sim/ground_truth", Qos::Monitor)?)
-        } else {
-            None
-        },
-        targets: m
-            .targets
-            .iter()
-            .map(|t| node.subscription(t, Qos::Monitor))
-            .collect::<Result<_, _>>()?,
-        loco: node.subscription("/rpl/cmd/locomotion", Qos::Monitor)?,
         status: node.subscription("/rpl/bridge/status", Qos::Latched)?,
         health: node.subscription(HEALTH_TOPIC, Qos::Monitor)?,
         task: node.subscription("/rpl/scenario/status", Qos::Latched)?,
         request: node.publisher("/rpl/bridge/request", Qos::Command)?,
     };
     let mut waiter = node.waiter()?;
-    waiter.register(&mut io.lowstate)?;
-    waiter.register(&mut io.lowcmd)?;
-    if let Some(t) = io.truth.as_mut() {
-        waiter.register(t)?;
-    }
-    for t in &mut io.targets {
-        waiter.register(t)?;
-    }
-    waiter.register(&mut io.loco)?;
+    monitor.register(&mut waiter)?;
     waiter.register(&mut io.status)?;
     waiter.register(&mut io.health)?;
     waiter.register(&mut io.task)?;
@@ -435,11 +330,10 @@ fn run() -> anyhow::Result<ExitCode> {
     let csv_file = std::fs::File::create(&csv_path)
         .with_context(|| format!("creating {}", csv_path.display()))?;
     let mut csv = std::io::BufWriter::new(csv_file);
-    writeln!(csv, "{}", csv_header(m.format, &G1_JOINTS[..m.joints]))?;
+    writeln!(csv, "{}", monitor.csv_header())?;
     let mut w = Watch {
-        monitor: Monitor::new(m.clone(), sim)?,
+        monitor,
         csv,
-        format: m.format,
         health: BTreeMap::new(),
         bridge: None,
         bridge_state: None,
@@ -501,7 +395,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut completed = false;
     if failure.is_none() && !interrupted {
         let mut last_progress = Instant::now();
-        let mut last_sim = (w.monitor.sim_time(), Instant::now());
+        let mut last_sim = (w.monitor.monitor().sim_time(), Instant::now());
         let mut fall_reported = false;
         loop {
             if node.wait(&mut waiter, Some(Duration::from_millis(50)), &[])? == Wake::Shutdown {
@@ -509,7 +403,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 break;
             }
             w.drain(&mut io);
-            if let Some(t) = w.monitor.fell_at()
+            if let Some(t) = w.monitor.monitor().fell_at()
                 && !fall_reported
             {
                 fall_reported = true;
@@ -547,7 +441,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 break;
             }
             let now = Instant::now();
-            let t = w.monitor.sim_time();
+            let t = w.monitor.monitor().sim_time();
             if t != last_sim.0 {
                 last_sim = (t, now);
             } else if sim && now.duration_since(last_sim.1).as_secs_f64() > args.stall_timeout {
@@ -574,7 +468,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 let bridge = w.bridge.as_ref().map_or("?", |b| b.state.as_str());
                 let wall = w.started.elapsed().as_secs_f64();
                 if sim {
-                    let p = w.monitor.last_pelvis().unwrap_or_default();
+                    let p = w.monitor.monitor().last_pelvis().unwrap_or_default();
                     let total = duration.map_or(String::new(), |d| format!("/{d:.1}"));
                     eprintln!(
                         "rpl-launch: [{t:6.2}{total} s sim, {wall:5.1} s wall] pelvis x {:+.2} y {:+.2} z {:.3} m, bridge {bridge}",

@@ -1,0 +1,98 @@
+//! `rpl-graph`: runs a launch profile's whole graph in one process on the in-memory bus (see the
+//! crate docs), writes `trajectory.csv` and `summary.json` into `--out` if given, and prints a
+//! summary: sim time, wall time, real-time factor, motion, fall.
+
+use std::{path::PathBuf, time::Duration};
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use rpl_graph::{GraphOptions, InProcess};
+use rpl_launch::profile::{Pace, resolve};
+
+#[derive(Parser)]
+#[command(name = "rpl-graph", version, about = "run a launch profile in one process")]
+struct Args {
+    /// Launch profile: a file, or a name in config/launch (e.g. falcon_sim).
+    #[arg(long, default_value = "falcon_sim")]
+    profile: String,
+    /// Scenario: a file, or a name in config/scenarios (default: the profile's).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Sim seconds to run (default: the scenario's duration).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// The sim steps on the virtual clock (instead of waiting for each LowCmd).
+    #[arg(long)]
+    realtime: bool,
+    /// Extra override for one node: `NODE:KEY=VALUE` (repeatable).
+    #[arg(long = "set", value_name = "NODE:KEY=VALUE")]
+    sets: Vec<String>,
+    /// Run folder for trajectory.csv and summary.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Log filter (default: warn).
+    #[arg(long, default_value = "warn")]
+    log: String,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    rpl_runtime::logging::init(rpl_runtime::logging::LogFormat::Text, Some(&args.log));
+    let profile = resolve(&args.profile, "launch")?;
+    let scenario = args.scenario.as_deref().map(|s| resolve(s, "scenarios")).transpose()?;
+    let mut sets = Vec::new();
+    for s in &args.sets {
+        let Some((node, kv)) = s.split_once(':') else {
+            bail!("--set {s}: expected NODE:KEY=VALUE");
+        };
+        sets.push((node.to_string(), kv.to_string()));
+    }
+    let opts = GraphOptions {
+        scenario,
+        duration: args.duration,
+        pace: if args.realtime { Pace::Realtime } else { Pace::Lockstep },
+        sets,
+    };
+    let mut graph = InProcess::build(&profile, &opts)?;
+    let run = graph.run(None::<Duration>)?;
+    let o = &run.observed;
+    let summary = serde_json::json!({
+        "profile": graph.profile().name,
+        "policy": graph.profile().policy,
+        "end": format!("{:?}", run.end),
+        "sim_time": run.sim_time,
+        "wall": run.wall,
+        "real_time_factor": run.sim_time / run.wall.max(1e-9),
+        "loop_steps": run.steps,
+        "bus_samples": run.samples,
+        "sim_lockstep_timeouts": run.sim.timeouts,
+        "bridge_lockstep_timeouts": run.bridge_timeouts,
+        "observed": o,
+    });
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut csv = run.trajectory.join("\n");
+        csv.push('\n');
+        std::fs::write(dir.join("trajectory.csv"), csv)?;
+        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    }
+    println!(
+        "{} ({}): {:.2} s of sim in {:.2} s wall ({:.1}x real time), {} loop steps, {} samples; \
+         walked {:.2} m (fwd {:.2} m), min pelvis {:.3} m, {}",
+        graph.profile().name,
+        graph.profile().policy,
+        run.sim_time,
+        run.wall,
+        run.sim_time / run.wall.max(1e-9),
+        run.steps,
+        run.samples,
+        o.motion.dist,
+        o.motion.fwd,
+        o.motion.min_z,
+        match o.fell_t {
+            Some(t) => format!("FELL at {t:.2} s"),
+            None => "no fall".into(),
+        }
+    );
+    Ok(())
+}

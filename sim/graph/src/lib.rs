@@ -1,0 +1,367 @@
+//! `rpl-graph`: a launch profile's whole graph in one process. The same node loops the node
+//! binaries run over DDS (`SimLoop`, `BridgeLoop`, `PolicyLoop`s, `ScenarioLoop`) and the
+//! launcher's monitor (`MonitorLoop`) are built from the profile's own node command lines
+//! (configs, `--set` overrides, sim time) and stepped on `rpl_runtime::bus` with a virtual clock:
+//! no threads, no DDS, no wall-clock waits, so a run is a pure function of the profile, the
+//! scenario and the seed, and runs as fast as the machine.
+//!
+//! What it does not do (yet): the recorder, depth preprocessing and teleop nodes are not
+//! in-process (a profile that has them is refused, naming the node; the recorder is left out);
+//! a course verdict does not end the run early.
+
+use std::{
+    path::{Path, PathBuf},
+    time::{Duration, Instant},
+};
+
+use clap::Parser;
+use rpl_bridge::{BridgeFile, config::Limits, node::BridgeLoop};
+use rpl_launch::{
+    LaunchError,
+    monitor::Observed,
+    profile::{NodeCommand, Pace, Profile, Role, RunOptions},
+    watch::MonitorLoop,
+};
+use rpl_policy::{PolicyFile, node_loop::PolicyLoop};
+use rpl_runtime::{
+    CommonArgs, Io, LoopError, Next, NodeLoop, RuntimeConfig,
+    bus::{Bus, BusIo, Graph, GraphEnd, GraphError},
+    config::ConfigError,
+    paths,
+};
+use rpl_scenario::{
+    ScenarioFile,
+    node::{ScenarioArgs, ScenarioLoop},
+};
+use rpl_sim::{
+    Sim,
+    node::{LoopStats, SimLoop, SimNodeConfig},
+};
+
+/// Why a graph could not be built or run.
+#[derive(Debug, thiserror::Error)]
+pub enum InProcessError {
+    /// The profile.
+    #[error(transparent)]
+    Profile(#[from] LaunchError),
+    /// A node's command line.
+    #[error("node {node}: arguments: {message}")]
+    Args {
+        /// The node.
+        node: String,
+        /// What clap said.
+        message: String,
+    },
+    /// A node's config.
+    #[error("node {node}: {source}")]
+    Config {
+        /// The node.
+        node: String,
+        /// The config error (names file and key).
+        source: ConfigError,
+    },
+    /// A node could not be built.
+    #[error("node {node}: {source}")]
+    Build {
+        /// The node.
+        node: String,
+        /// Why.
+        source: LoopError,
+    },
+    /// A node the in-process graph does not run yet.
+    #[error(
+        "node {node} ({bin}) does not run in-process yet (sim, bridge, policy and scenario do)"
+    )]
+    NotInProcess {
+        /// The node.
+        node: String,
+        /// Its binary.
+        bin: String,
+    },
+    /// The run.
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+}
+
+/// What to run: the launcher's run options that matter in-process.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphOptions {
+    /// Scenario file; `None` takes the profile's.
+    pub scenario: Option<PathBuf>,
+    /// Sim duration (s); `None` takes the scenario's.
+    pub duration: Option<f64>,
+    /// Lockstep (the sim waits for each LowCmd) or real time on the virtual clock.
+    pub pace: Pace,
+    /// Extra `--set` overrides per node name.
+    pub sets: Vec<(String, String)>,
+}
+
+impl Default for GraphOptions {
+    fn default() -> Self {
+        GraphOptions { scenario: None, duration: None, pace: Pace::Lockstep, sets: Vec::new() }
+    }
+}
+
+/// The command line every node binary accepts, as far as the in-process graph reads it.
+#[derive(Parser)]
+struct NodeArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// rpl-policy: node name.
+    #[arg(long)]
+    name: Option<String>,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+}
+
+/// One node's loop, whichever it is.
+#[allow(clippy::large_enum_variant)]
+enum NodeKind {
+    Sim(SimLoop),
+    Bridge(BridgeLoop),
+    Policy(PolicyLoop),
+    Scenario(ScenarioLoop),
+    Monitor(MonitorLoop),
+}
+
+impl<I: Io> NodeLoop<I> for NodeKind {
+    fn step(&mut self, io: &mut I) -> Result<Next, LoopError> {
+        match self {
+            NodeKind::Sim(l) => l.step(io),
+            NodeKind::Bridge(l) => l.step(io),
+            NodeKind::Policy(l) => l.step(io),
+            NodeKind::Scenario(l) => l.step(io),
+            NodeKind::Monitor(l) => l.step(io),
+        }
+    }
+
+    fn finish(&mut self, io: &mut I) -> Result<(), LoopError> {
+        match self {
+            NodeKind::Sim(l) => l.finish(io),
+            NodeKind::Bridge(l) => l.finish(io),
+            NodeKind::Policy(l) => l.finish(io),
+            NodeKind::Scenario(l) => l.finish(io),
+            NodeKind::Monitor(l) => l.finish(io),
+        }
+    }
+}
+
+struct Node {
+    name: String,
+    io: Option<BusIo>,
+    kind: NodeKind,
+    ends_run: bool,
+}
+
+/// A profile's graph on one bus, ready to run.
+pub struct InProcess {
+    profile: Profile,
+    bus: Bus,
+    nodes: Vec<Node>,
+    trajectory: Vec<String>,
+}
+
+/// What a run gave.
+#[derive(Debug, Clone)]
+pub struct GraphRun {
+    /// How it ended.
+    pub end: GraphEnd,
+    /// Sim time reached (s).
+    pub sim_time: f64,
+    /// Wall time of the run (s).
+    pub wall: f64,
+    /// Node-loop steps taken.
+    pub steps: u64,
+    /// Samples the bus carried.
+    pub samples: u64,
+    /// The sim loop's counts.
+    pub sim: LoopStats,
+    /// The bridge's lockstep waits that ran out.
+    pub bridge_timeouts: u64,
+    /// The trajectory (the launcher's `trajectory.csv`), header first.
+    pub trajectory: Vec<String>,
+    /// What the monitor saw.
+    pub observed: Observed,
+}
+
+fn parse(cmd: &NodeCommand) -> Result<NodeArgs, InProcessError> {
+    NodeArgs::try_parse_from(std::iter::once(cmd.bin.clone()).chain(cmd.args.iter().cloned()))
+        .map_err(|e| InProcessError::Args { node: cmd.name.clone(), message: e.to_string() })
+}
+
+fn use_sim_time(args: &NodeArgs, runtime: &RuntimeConfig) -> bool {
+    args.common.use_sim_time || runtime.use_sim_time
+}
+
+fn heartbeat(runtime: &RuntimeConfig) -> Duration {
+    Duration::from_secs_f64(runtime.heartbeat_period)
+}
+
+impl InProcess {
+    /// Builds the graph of the profile at `profile_path` for `opts`.
+    pub fn build(profile_path: &Path, opts: &GraphOptions) -> Result<InProcess, InProcessError> {
+        let profile = Profile::load(profile_path)?;
+        let base = profile_path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let scenario =
+            opts.scenario.clone().or_else(|| profile.scenario.as_ref().map(|s| base.join(s)));
+        let duration = match (opts.duration, &scenario) {
+            (Some(d), _) => Some(d),
+            (None, Some(s)) => Some(
+                rpl_scenario::load(s, &[])
+                    .map_err(|source| InProcessError::Config { node: "scenario".into(), source })?
+                    .scenario
+                    .duration(),
+            ),
+            (None, None) => None,
+        };
+        let run = RunOptions {
+            scenario,
+            pace: opts.pace,
+            duration,
+            domain_id: 0,
+            network: "loopback".into(),
+            extra_sets: opts.sets.clone(),
+            run_dir: std::env::temp_dir(),
+            no_record: true,
+            recorder_args: Vec::new(),
+        };
+        let commands = profile.commands(&base, &run)?;
+        let bus = Bus::new();
+        let mut nodes = Vec::new();
+        let mut mio = bus
+            .io("/rpl/launch", false, Duration::from_secs(1))
+            .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
+        let monitor = MonitorLoop::new(profile.monitor.clone(), true, &mut mio)
+            .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
+        nodes.push(Node {
+            name: "monitor".into(),
+            io: Some(mio),
+            kind: NodeKind::Monitor(monitor),
+            ends_run: false,
+        });
+        for cmd in &commands {
+            nodes.push(Self::node(&bus, cmd)?);
+        }
+        let trajectory = match &nodes[0].kind {
+            NodeKind::Monitor(m) => vec![m.csv_header()],
+            _ => Vec::new(),
+        };
+        Ok(InProcess { profile, bus, nodes, trajectory })
+    }
+
+    fn node(bus: &Bus, cmd: &NodeCommand) -> Result<Node, InProcessError> {
+        let args = parse(cmd)?;
+        let name = cmd.name.clone();
+        let config_err = |source| InProcessError::Config { node: name.clone(), source };
+        let build_err = |source: LoopError| InProcessError::Build { node: name.clone(), source };
+        let path = args.common.config.clone().unwrap_or_default();
+        let dir = path.parent().map(Path::to_path_buf);
+        let kind = match cmd.bin.as_str() {
+            "rpl-sim" => {
+                let cfg: SimNodeConfig = args.common.load_config(None).map_err(config_err)?;
+                let model = paths::expand(&cfg.sim.model, dir.as_deref());
+                let sim = Sim::new(cfg.sim.clone(), &model).map_err(|e| build_err(e.into()))?;
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &cfg.runtime), heartbeat(&cfg.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l = SimLoop::new(sim, cfg.depth.as_ref(), &mut io).map_err(build_err)?;
+                return Ok(Node { name, io: Some(io), kind: NodeKind::Sim(l), ends_run: true });
+            }
+            "rpl-bridge" => {
+                let file: BridgeFile = args.common.load_config(None).map_err(config_err)?;
+                let urdf = paths::expand(&file.bridge.urdf, dir.as_deref());
+                let limits =
+                    Limits::from_urdf(&file.bridge, &urdf).map_err(|e| build_err(e.into()))?;
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l = BridgeLoop::new(file.bridge, limits, &mut io)
+                    .map_err(|e| build_err(e.into()))?;
+                (io, NodeKind::Bridge(l))
+            }
+            "rpl-policy" => {
+                let file: PolicyFile = args.common.load_config(None).map_err(config_err)?;
+                let node_cfg = file.node.clone().ok_or_else(|| {
+                    build_err(format!("{}: needs a `node:` section", path.display()).into())
+                })?;
+                let policy = rpl_policy::build(&file.policy, dir.as_deref())
+                    .map_err(|e| build_err(e.into()))?;
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l =
+                    PolicyLoop::new(policy, node_cfg, &mut io).map_err(|e| build_err(e.into()))?;
+                (io, NodeKind::Policy(l))
+            }
+            "rpl-scenario" => {
+                let file: ScenarioFile = args.common.load_config(None).map_err(config_err)?;
+                let topics = args.scenario.topics();
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l = ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
+                (io, NodeKind::Scenario(l))
+            }
+            _ if cmd.role == Role::Recorder => unreachable!("the recorder is left out"),
+            other => {
+                return Err(InProcessError::NotInProcess { node: name, bin: other.to_string() });
+            }
+        };
+        Ok(Node { name, io: Some(kind.0), kind: kind.1, ends_run: false })
+    }
+
+    /// The profile.
+    pub fn profile(&self) -> &Profile {
+        &self.profile
+    }
+
+    /// The bus (for a tap).
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    /// Runs the graph until the sim is done (its `duration`), or `limit` of virtual time.
+    pub fn run(&mut self, limit: Option<Duration>) -> Result<GraphRun, InProcessError> {
+        let started = Instant::now();
+        let (end, steps) = {
+            let mut g = Graph::new(self.bus.clone());
+            for n in &mut self.nodes {
+                let io = n.io.take().ok_or_else(|| InProcessError::Build {
+                    node: n.name.clone(),
+                    source: "the graph ran already".into(),
+                })?;
+                g.add(&n.name, io, Box::new(&mut n.kind), n.ends_run);
+            }
+            let end = g.run(limit)?;
+            (end, g.steps())
+        };
+        let wall = started.elapsed().as_secs_f64();
+        let mut run = GraphRun {
+            end,
+            sim_time: 0.0,
+            wall,
+            steps,
+            samples: self.bus.published(),
+            sim: LoopStats::default(),
+            bridge_timeouts: 0,
+            trajectory: Vec::new(),
+            observed: Observed::default(),
+        };
+        for n in &mut self.nodes {
+            match &mut n.kind {
+                NodeKind::Sim(s) => {
+                    run.sim_time = s.sim().world().time();
+                    run.sim = s.stats();
+                }
+                NodeKind::Bridge(b) => run.bridge_timeouts = b.lockstep_timeouts(),
+                NodeKind::Monitor(m) => {
+                    self.trajectory.extend(m.take_lines());
+                    run.observed = m.observed();
+                }
+                NodeKind::Policy(_) | NodeKind::Scenario(_) => {}
+            }
+        }
+        run.trajectory = self.trajectory.clone();
+        Ok(run)
+    }
+}

@@ -1,0 +1,60 @@
+//! The whole FALCON graph in one process: deterministic to the bit, and built from the very
+//! profile the launcher runs. (That it equals the multi-process DDS run byte for byte is
+//! tests/python/test_launch.py's `test_the_in_process_graph_gives_the_dds_runs_bytes`.)
+
+use std::path::{Path, PathBuf};
+
+use rpl_graph::{GraphOptions, InProcess, InProcessError};
+use rpl_runtime::bus::GraphEnd;
+
+fn config(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config").join(rel)
+}
+
+fn opts(scenario: &str, duration: f64) -> GraphOptions {
+    GraphOptions {
+        scenario: Some(config(&format!("scenarios/{scenario}.yaml"))),
+        duration: Some(duration),
+        ..GraphOptions::default()
+    }
+}
+
+#[test]
+fn the_same_profile_twice_in_one_process_gives_the_same_bits() {
+    let profile = config("launch/falcon_sim.yaml");
+    let run = |o: &GraphOptions| {
+        let mut g = InProcess::build(&profile, o).expect("graph");
+        g.run(None).expect("run")
+    };
+    let a = run(&opts("falcon_walk_fwd", 3.0));
+    let b = run(&opts("falcon_walk_fwd", 3.0));
+    assert_eq!(a.end, GraphEnd::Done("sim".into()));
+    assert!((a.sim_time - 3.0).abs() < 1e-9, "{}", a.sim_time);
+    // It walked, did not fall, and nobody waited out a lockstep timeout.
+    assert!(a.observed.motion.fwd > 0.8 && !a.observed.fell, "{:?}", a.observed.motion);
+    assert_eq!((a.sim.timeouts, a.bridge_timeouts), (0, 0));
+    // One row per control step (50 Hz) and the last state.
+    assert_eq!(a.trajectory.len(), 1 + 150 + 1);
+    assert_eq!(a.trajectory, b.trajectory);
+    // A different scenario gives a different run (the comparison can fail).
+    let c = run(&opts("falcon_walk_bwd", 3.0));
+    assert_ne!(a.trajectory[1..], c.trajectory[1..]);
+}
+
+#[test]
+fn a_profile_with_a_node_that_does_not_run_in_process_is_refused_naming_it() {
+    let e = InProcess::build(&config("launch/falcon_sim_depth.yaml"), &GraphOptions::default())
+        .err()
+        .expect("refused");
+    assert!(matches!(e, InProcessError::NotInProcess { .. }), "{e}");
+    assert!(e.to_string().contains("does not run in-process"), "{e}");
+}
+
+#[test]
+fn a_bad_override_names_the_node_and_the_key() {
+    let mut o = opts("falcon_walk_fwd", 1.0);
+    o.sets.push(("bridge".into(), "bridge.no_such_key=1".into()));
+    let e = InProcess::build(&config("launch/falcon_sim.yaml"), &o).err().expect("refused");
+    let text = e.to_string();
+    assert!(text.contains("bridge") && text.contains("no_such_key"), "{text}");
+}
