@@ -38,14 +38,16 @@ use crate::{
 pub struct BusSample<'a> {
     /// The topic as the writer named it.
     pub topic: &'a str,
-    /// The message type (`package/msg/Name`).
-    pub type_name: &'static str,
+    /// The message type.
+    pub type_desc: &'static rpl_msgs::TypeDescription,
     /// The CDR payload (encapsulation header included), as DDS would carry it.
     pub payload: &'a [u8],
     /// Virtual time of the publish.
     pub mono: Duration,
     /// The writer's clock at the publish.
     pub stamp: Time,
+    /// The bus's sim time (`/clock`) at the publish, once it has one.
+    pub sim_time: Option<Time>,
 }
 
 /// A function that sees every sample.
@@ -137,10 +139,11 @@ impl Inner {
         if let Some(tap) = self.tap.as_mut() {
             tap(&BusSample {
                 topic: &t.name,
-                type_name: t.type_desc.full_name,
+                type_desc: t.type_desc,
                 payload: &payload,
                 mono: self.now,
                 stamp,
+                sim_time: self.sim_clock.is_valid().then(|| self.sim_clock.now()),
             });
         }
     }
@@ -260,6 +263,42 @@ impl Bus {
             .collect();
         v.sort();
         v
+    }
+
+    /// Publishes recorded bytes on `topic` (a replay): the topic must exist on the bus (a node
+    /// reads or writes it) with type `type_name` (`package/msg/Name`). Returns false, publishing
+    /// nothing, when no node uses the topic; `/clock` sets the sim clock even then.
+    pub fn inject(
+        &self,
+        topic: &str,
+        type_name: &str,
+        payload: &[u8],
+        stamp: Time,
+    ) -> Result<bool, RuntimeError> {
+        let mut g = lock(&self.inner);
+        let key = dds_topic(topic)?;
+        let Some(&id) = g.by_name.get(&key) else {
+            // Nobody reads the clock, but it is the nodes' sim time.
+            if key == dds_topic(CLOCK_TOPIC)?
+                && let Ok(c) = cdr::decode::<ClockMsg>(payload)
+            {
+                g.sim_clock.set_sim_time(c.clock);
+                return Ok(true);
+            }
+            return Ok(false);
+        };
+        let t = &g.topics[id];
+        if t.type_desc.full_name != type_name {
+            return Err(RuntimeError::Topic {
+                topic: topic.into(),
+                message: format!(
+                    "recorded as {type_name}, but the bus carries {} on it",
+                    t.type_desc.full_name
+                ),
+            });
+        }
+        g.publish(id, payload.to_vec(), stamp, false);
+        Ok(true)
     }
 
     fn take_woken(&self, node: usize) -> bool {
@@ -469,10 +508,21 @@ impl<'a> Graph<'a> {
     /// `limit`; then finishes every node (in order). The first error stops the run (the nodes
     /// are still finished) and is returned.
     pub fn run(&mut self, limit: Option<Duration>) -> Result<GraphEnd, GraphError> {
-        let (end, mut first_err) = match self.run_inner(limit) {
-            Ok(end) => (Some(end), None),
-            Err(e) => (None, Some(e)),
-        };
+        let end = self.advance(limit);
+        let finished = self.finish();
+        let end = end?;
+        finished.map(|()| end)
+    }
+
+    /// Steps the nodes as [`Graph::run`] does, without finishing them: a replay injects samples
+    /// and advances again.
+    pub fn advance(&mut self, limit: Option<Duration>) -> Result<GraphEnd, GraphError> {
+        self.run_inner(limit)
+    }
+
+    /// Finishes every node not finished yet, in order; the first error is returned.
+    pub fn finish(&mut self) -> Result<(), GraphError> {
+        let mut first_err = None;
         for e in &mut self.nodes {
             if !e.finished {
                 e.finished = true;
@@ -483,10 +533,7 @@ impl<'a> Graph<'a> {
                 }
             }
         }
-        match (first_err, end) {
-            (Some(e), _) => Err(e),
-            (None, end) => Ok(end.unwrap_or(GraphEnd::Idle)),
-        }
+        first_err.map_or(Ok(()), Err)
     }
 
     fn run_inner(&mut self, limit: Option<Duration>) -> Result<GraphEnd, GraphError> {

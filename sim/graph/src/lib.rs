@@ -5,12 +5,20 @@
 //! no threads, no DDS, no wall-clock waits, so a run is a pure function of the profile, the
 //! scenario and the seed, and runs as fast as the machine.
 //!
-//! What it does not do (yet): the recorder, depth preprocessing and teleop nodes are not
-//! in-process (a profile that has them is refused, naming the node; the recorder is left out);
-//! a course verdict does not end the run early.
+//! [`InProcess::record`] writes every sample the bus carries to an MCAP file (ros2 profile, the
+//! CDR bytes, as `rpl-record` writes); [`replay`] feeds a recording's inputs of one node back
+//! through the bus to that node alone and collects what it publishes.
+//!
+//! What it does not do (yet): depth preprocessing and teleop nodes are not in-process (a profile
+//! that has them is refused, naming the node); the profile's recorder node is left out (the tap
+//! records instead); a course verdict does not end the run early.
 
 use std::{
+    collections::{BTreeMap, HashSet},
+    fs::File,
+    io::BufWriter,
     path::{Path, PathBuf},
+    sync::{Arc, Mutex},
     time::{Duration, Instant},
 };
 
@@ -23,10 +31,15 @@ use rpl_launch::{
     watch::MonitorLoop,
 };
 use rpl_policy::{PolicyFile, node_loop::PolicyLoop};
+use rpl_recorder::{
+    CompressionKind, McapSink,
+    play::{Selection, plan},
+};
 use rpl_runtime::{
     CommonArgs, Io, LoopError, Next, NodeLoop, RuntimeConfig,
-    bus::{Bus, BusIo, Graph, GraphEnd, GraphError},
+    bus::{Bus, BusIo, BusSample, Graph, GraphEnd, GraphError},
     config::ConfigError,
+    dds::dds_topic,
     paths,
 };
 use rpl_scenario::{
@@ -81,6 +94,20 @@ pub enum InProcessError {
     /// The run.
     #[error(transparent)]
     Graph(#[from] GraphError),
+    /// A recording could not be written or read.
+    #[error("recording {path}: {message}")]
+    Recording {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A topic name or a replayed sample.
+    #[error(transparent)]
+    Runtime(#[from] rpl_runtime::RuntimeError),
+    /// A replay names a node the profile does not have.
+    #[error("no node {0} in the profile")]
+    NoSuchNode(String),
 }
 
 /// What to run: the launcher's run options that matter in-process.
@@ -159,6 +186,33 @@ pub struct InProcess {
     bus: Bus,
     nodes: Vec<Node>,
     trajectory: Vec<String>,
+    recording: Option<(PathBuf, Arc<Mutex<Recorder>>)>,
+}
+
+/// The tap's MCAP writer.
+struct Recorder {
+    sink: Option<McapSink<BufWriter<File>>>,
+    error: Option<String>,
+    last_log: u64,
+}
+
+impl Recorder {
+    fn write(&mut self, s: &BusSample) {
+        let (Some(sink), None) = (self.sink.as_mut(), &self.error) else { return };
+        let ns = |t: rpl_msgs::builtin_interfaces::Time| u64::try_from(t.as_nanos()).unwrap_or(0);
+        // Log time: sim time once the sim runs (virtual time before), never going back.
+        let log = s
+            .sim_time
+            .map_or(u64::try_from(s.mono.as_nanos()).unwrap_or(u64::MAX), ns)
+            .max(self.last_log);
+        self.last_log = log;
+        let r = sink
+            .channel(s.topic, s.type_desc)
+            .and_then(|ch| sink.write(ch, log, ns(s.stamp), s.payload));
+        if let Err(e) = r {
+            self.error = Some(e.to_string());
+        }
+    }
 }
 
 /// What a run gave.
@@ -200,6 +254,15 @@ fn heartbeat(runtime: &RuntimeConfig) -> Duration {
 impl InProcess {
     /// Builds the graph of the profile at `profile_path` for `opts`.
     pub fn build(profile_path: &Path, opts: &GraphOptions) -> Result<InProcess, InProcessError> {
+        Self::build_only(profile_path, opts, None)
+    }
+
+    /// The graph, or only the node named `only` (no monitor).
+    fn build_only(
+        profile_path: &Path,
+        opts: &GraphOptions,
+        only: Option<&str>,
+    ) -> Result<InProcess, InProcessError> {
         let profile = Profile::load(profile_path)?;
         let base = profile_path.parent().unwrap_or(Path::new(".")).to_path_buf();
         let scenario =
@@ -228,6 +291,15 @@ impl InProcess {
         let commands = profile.commands(&base, &run)?;
         let bus = Bus::new();
         let mut nodes = Vec::new();
+        if let Some(name) = only {
+            let cmd = commands
+                .iter()
+                .find(|c| c.name == name)
+                .ok_or_else(|| InProcessError::NoSuchNode(name.to_string()))?;
+            nodes.push(Self::node(&bus, cmd)?);
+            let recording = None;
+            return Ok(InProcess { profile, bus, nodes, trajectory: Vec::new(), recording });
+        }
         let mut mio = bus
             .io("/rpl/launch", false, Duration::from_secs(1))
             .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
@@ -246,7 +318,35 @@ impl InProcess {
             NodeKind::Monitor(m) => vec![m.csv_header()],
             _ => Vec::new(),
         };
-        Ok(InProcess { profile, bus, nodes, trajectory })
+        Ok(InProcess { profile, bus, nodes, trajectory, recording: None })
+    }
+
+    /// Records every sample the bus carries from now on to the MCAP file `path` (zstd chunks,
+    /// ros2 profile: what `rpl-record` writes), closed at the end of [`InProcess::run`].
+    pub fn record(&mut self, path: &Path) -> Result<(), InProcessError> {
+        let err = |message: String| InProcessError::Recording { path: path.into(), message };
+        let file = File::create(path).map_err(|e| err(e.to_string()))?;
+        let meta = BTreeMap::from([
+            ("profile".to_string(), self.profile.name.clone()),
+            ("graph".to_string(), "in-process".to_string()),
+        ]);
+        let sink = McapSink::new(
+            BufWriter::new(file),
+            &path.display().to_string(),
+            CompressionKind::Zstd,
+            4 << 20,
+            &meta,
+        )
+        .map_err(|e| err(e.to_string()))?;
+        let rec = Arc::new(Mutex::new(Recorder { sink: Some(sink), error: None, last_log: 0 }));
+        let tap = rec.clone();
+        self.bus.set_tap(Box::new(move |s| {
+            if let Ok(mut r) = tap.lock() {
+                r.write(s);
+            }
+        }));
+        self.recording = Some((path.to_path_buf(), rec));
+        Ok(())
     }
 
     fn node(bus: &Bus, cmd: &NodeCommand) -> Result<Node, InProcessError> {
@@ -362,6 +462,89 @@ impl InProcess {
             }
         }
         run.trajectory = self.trajectory.clone();
+        if let Some((path, rec)) = self.recording.take() {
+            let err = |message: String| InProcessError::Recording { path: path.clone(), message };
+            let mut r = rec.lock().map_err(|e| err(e.to_string()))?;
+            if let Some(e) = r.error.take() {
+                return Err(err(e));
+            }
+            if let Some(sink) = r.sink.take() {
+                sink.finish().map_err(|e| err(e.to_string()))?;
+            }
+        }
         Ok(run)
     }
+}
+
+/// What a replay gave: the node's outputs and what the recording holds on the same topics.
+#[derive(Debug, Clone, Default)]
+pub struct Replay {
+    /// Recorded samples fed to the node.
+    pub inputs: usize,
+    /// (topic, CDR payload) the node published, in order (heartbeats left out).
+    pub outputs: Vec<(String, Vec<u8>)>,
+    /// (topic, CDR payload) the recording holds on those topics, in order.
+    pub recorded: Vec<(String, Vec<u8>)>,
+}
+
+/// Feeds the recorded inputs of node `node` (the topics it reads, and `/clock`) from the MCAP
+/// file `recording`, in recorded order, through the bus to that node alone, built from the
+/// profile as [`InProcess::build`] builds it; each sample is handled before the next is
+/// injected. Returns what it published and what the recording holds on those topics.
+pub fn replay(
+    profile_path: &Path,
+    opts: &GraphOptions,
+    node: &str,
+    recording: &Path,
+) -> Result<Replay, InProcessError> {
+    let err = |message: String| InProcessError::Recording { path: recording.into(), message };
+    let mut g = InProcess::build_only(profile_path, opts, Some(node))?;
+    let health = dds_topic(rpl_runtime::health::HEALTH_TOPIC)?;
+    let (mut inputs, mut outputs) = (HashSet::new(), HashSet::new());
+    for (topic, _, writers, readers) in g.bus.topics() {
+        let key = dds_topic(&topic)?;
+        if writers > 0 && key != health {
+            outputs.insert(key);
+        } else if readers > 0 {
+            inputs.insert(key);
+        }
+    }
+    inputs.insert(dds_topic(rpl_runtime::io::CLOCK_TOPIC)?);
+    let published = Arc::new(Mutex::new(Vec::new()));
+    let tap = published.clone();
+    let keep = outputs.clone();
+    g.bus.set_tap(Box::new(move |s| {
+        if dds_topic(s.topic).is_ok_and(|k| keep.contains(&k))
+            && let Ok(mut v) = tap.lock()
+        {
+            v.push((s.topic.to_string(), s.payload.to_vec()));
+        }
+    }));
+    let bytes = std::fs::read(recording).map_err(|e| err(e.to_string()))?;
+    let items = plan(&bytes, &Selection::default()).map_err(|e| err(e.to_string()))?;
+    let mut n = g.nodes.pop().ok_or_else(|| InProcessError::NoSuchNode(node.to_string()))?;
+    let io = n.io.take().ok_or_else(|| InProcessError::NoSuchNode(node.to_string()))?;
+    let bus = g.bus.clone();
+    let mut graph = Graph::new(bus.clone());
+    graph.add(&n.name, io, Box::new(&mut n.kind), false);
+    let mut out = Replay::default();
+    graph.advance(Some(bus.now()))?;
+    for it in &items {
+        let key = dds_topic(&it.topic)?;
+        if inputs.contains(&key) {
+            let stamp = rpl_msgs::builtin_interfaces::Time::from_nanos(
+                i64::try_from(it.publish_time).unwrap_or(i64::MAX),
+            );
+            if bus.inject(&it.topic, &it.type_name, &it.data, stamp)? {
+                out.inputs += 1;
+                graph.advance(Some(bus.now()))?;
+            }
+        } else if outputs.contains(&key) {
+            out.recorded.push((it.topic.clone(), it.data.clone()));
+        }
+    }
+    graph.finish()?;
+    drop(graph);
+    out.outputs = published.lock().map(|v| v.clone()).unwrap_or_default();
+    Ok(out)
 }

@@ -58,3 +58,27 @@ fn a_bad_override_names_the_node_and_the_key() {
     let text = e.to_string();
     assert!(text.contains("bridge") && text.contains("no_such_key"), "{text}");
 }
+
+#[test]
+fn a_recorded_run_replayed_to_the_policy_alone_gives_its_outputs_bit_for_bit() {
+    let profile = config("launch/falcon_sim.yaml");
+    let dir = std::env::temp_dir().join(format!("rpl-graph-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let mcap = dir.join("run.mcap");
+    let o = opts("falcon_walk_fwd", 3.0);
+    let mut g = InProcess::build(&profile, &o).expect("graph");
+    g.record(&mcap).expect("record");
+    g.run(None).expect("run");
+    let r = rpl_graph::replay(&profile, &o, "policy", &mcap).expect("replay");
+    // Every state, command and clock of the run went in; 150 steps of targets on two topics.
+    assert!(r.inputs > 1000, "{} inputs", r.inputs);
+    assert_eq!(r.recorded.len(), 300);
+    assert!(r.outputs == r.recorded, "replayed outputs differ from the recording");
+    // Replayed into another policy setting, the outputs differ (the comparison can fail).
+    let mut other = o.clone();
+    other.sets.push(("policy".into(), "policy.action.scale=0.2".into()));
+    let r2 = rpl_graph::replay(&profile, &other, "policy", &mcap).expect("replay");
+    assert_eq!(r2.outputs.len(), r.outputs.len());
+    assert!(r2.outputs != r.recorded);
+    let _ = std::fs::remove_dir_all(&dir);
+}

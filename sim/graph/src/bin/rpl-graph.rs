@@ -1,6 +1,7 @@
 //! `rpl-graph`: runs a launch profile's whole graph in one process on the in-memory bus (see the
-//! crate docs), writes `trajectory.csv` and `summary.json` into `--out` if given, and prints a
-//! summary: sim time, wall time, real-time factor, motion, fall.
+//! crate docs), writes `trajectory.csv` and `summary.json` into `--out` and every sample to the
+//! MCAP file `--record` if given, and prints a summary: sim time, wall time, real-time factor,
+//! motion, fall.
 
 use std::{path::PathBuf, time::Duration};
 
@@ -30,6 +31,9 @@ struct Args {
     /// Run folder for trajectory.csv and summary.json.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Record every sample of the run to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
     /// Log filter (default: warn).
     #[arg(long, default_value = "warn")]
     log: String,
@@ -54,6 +58,9 @@ fn main() -> anyhow::Result<()> {
         sets,
     };
     let mut graph = InProcess::build(&profile, &opts)?;
+    if let Some(path) = &args.record {
+        graph.record(path)?;
+    }
     let run = graph.run(None::<Duration>)?;
     let o = &run.observed;
     let summary = serde_json::json!({
