@@ -21,6 +21,7 @@
 pub mod action;
 pub mod dump;
 pub mod engine;
+mod model;
 pub mod native;
 pub mod node;
 pub mod node_loop;
