@@ -9,7 +9,7 @@ use std::ops::Range;
 
 use crate::PolicyError;
 
-/// One node of an optimized plan and its mean time per run ([`Engine::profile`]).
+/// One node of an optimized plan and its mean time per run ([`crate::engine::Engine::profile`]).
 #[derive(Debug, Clone)]
 pub struct NodeTime {
     /// The operator (after tract's optimization, e.g. `OptMatMul`).

@@ -20,7 +20,7 @@
 //!
 //! Pruning ([`NativeEngine::prune`]): the plan made at load computes every output from every
 //! node; asked for some outputs or slices of them, the engine follows each slice back to the
-//! tensor it is a contiguous part of ([`crate::model`]'s slice resolution: identities,
+//! tensor it is a contiguous part of (the slice resolution both engines share: identities,
 //! reshapes, concatenations) and plans again only the nodes those tensors depend on. The graph
 //! is kept for that (its weights stay in memory next to the packed ones). The steps are the
 //! same as in the plan of every node (same fusions: readers are counted over the whole graph;
