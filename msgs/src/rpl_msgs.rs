@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::{builtin_interfaces::Time, ros_message, std_msgs::Header};
 
 /// Joints in the G1 29-DoF robot state (unitree_hg motor slots 0..28).
-pub const NUM_JOINTS: usize = 29;
+pub const NUM_JOINTS: usize = rpl_g1::MOTORS;
 
 /// Locomotion goal: velocity, yaw rate, stance/walk, base height, torso orientation.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

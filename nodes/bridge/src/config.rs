@@ -9,7 +9,7 @@ use serde::Deserialize;
 use crate::BridgeError;
 
 /// Motors the bridge commands (G1 29 DoF, unitree_hg slots 0..28).
-pub const MOTORS: usize = 29;
+pub const MOTORS: usize = rpl_g1::MOTORS;
 
 /// Optional per-motor limits that tighten the URDF's.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]

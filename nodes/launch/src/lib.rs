@@ -28,9 +28,9 @@ pub mod supervise;
 pub mod watch;
 
 /// Motors of the G1 29-DoF.
-pub const G1_MOTORS: usize = 29;
+pub const G1_MOTORS: usize = rpl_g1::MOTORS;
 
-pub use rpl_scenario::G1_JOINTS;
+pub use rpl_g1::JOINTS as G1_JOINTS;
 
 /// What can go wrong before or around a run (a failed run is a [`summary::Summary`], not this).
 #[derive(Debug, thiserror::Error)]

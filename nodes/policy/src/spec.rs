@@ -491,7 +491,7 @@ pub struct PolicySpec {
 }
 
 /// Motors the policies address (G1 29 DoF).
-pub const MOTORS: usize = 29;
+pub const MOTORS: usize = rpl_g1::MOTORS;
 
 /// Most ONNX inputs a policy may have.
 pub const MAX_INPUTS: usize = 8;

@@ -25,40 +25,10 @@ use rpl_runtime::config::{ConfigError, KeyError, Validate};
 use serde::Deserialize;
 
 /// The G1 29-DoF joint names, by motor index.
-pub const G1_JOINTS: [&str; 29] = [
-    "left_hip_pitch_joint",
-    "left_hip_roll_joint",
-    "left_hip_yaw_joint",
-    "left_knee_joint",
-    "left_ankle_pitch_joint",
-    "left_ankle_roll_joint",
-    "right_hip_pitch_joint",
-    "right_hip_roll_joint",
-    "right_hip_yaw_joint",
-    "right_knee_joint",
-    "right_ankle_pitch_joint",
-    "right_ankle_roll_joint",
-    "waist_yaw_joint",
-    "waist_roll_joint",
-    "waist_pitch_joint",
-    "left_shoulder_pitch_joint",
-    "left_shoulder_roll_joint",
-    "left_shoulder_yaw_joint",
-    "left_elbow_joint",
-    "left_wrist_roll_joint",
-    "left_wrist_pitch_joint",
-    "left_wrist_yaw_joint",
-    "right_shoulder_pitch_joint",
-    "right_shoulder_roll_joint",
-    "right_shoulder_yaw_joint",
-    "right_elbow_joint",
-    "right_wrist_roll_joint",
-    "right_wrist_pitch_joint",
-    "right_wrist_yaw_joint",
-];
+pub use rpl_g1::JOINTS as G1_JOINTS;
 
-/// The upper-body motors a scenario commands (the arms).
-pub const UPPER_BODY: std::ops::Range<usize> = 15..29;
+/// The motors an upper-body command drives (the arms).
+pub const UPPER_BODY: std::ops::Range<usize> = rpl_g1::ARMS;
 
 /// Stance or walk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]

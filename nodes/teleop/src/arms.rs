@@ -16,18 +16,7 @@ use crate::ik::{ARM_DOF, Chain, IkError, IkOptions};
 use rpl_runtime::config::{KeyError, Validate};
 
 /// unitree_hg motor index of each arm's first joint (shoulder pitch); the arm's 7 joints follow.
-pub const ARM_MOTORS: [u8; 2] = [15, 22];
-
-/// The joints each arm chain must have, in motor order.
-const ARM_JOINTS: [&str; ARM_DOF] = [
-    "shoulder_pitch_joint",
-    "shoulder_roll_joint",
-    "shoulder_yaw_joint",
-    "elbow_joint",
-    "wrist_roll_joint",
-    "wrist_pitch_joint",
-    "wrist_yaw_joint",
-];
+pub const ARM_MOTORS: [u8; 2] = [rpl_g1::LEFT_ARM.start as u8, rpl_g1::RIGHT_ARM.start as u8];
 
 /// The `arms:` config.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -80,7 +69,9 @@ pub enum ArmsError {
     #[error(transparent)]
     Ik(#[from] IkError),
     /// A chain's joints are not the G1 arm's.
-    #[error("arms.tips[{side}]: chain joints {found:?} are not the G1 arm's {ARM_JOINTS:?}")]
+    #[error(
+        "arms.tips[{side}]: chain joints {found:?} are not the G1 arm's (rpl_g1::JOINTS 15..22 without their side)"
+    )]
     Joints {
         /// 0 left, 1 right.
         side: usize,
@@ -142,7 +133,11 @@ impl Arms {
             .map_err(|source| IkError::Urdf { path: path.display().to_string(), source })?;
         let chain = |side: usize| -> Result<Chain, ArmsError> {
             let c = Chain::from_urdf(&robot, &cfg.base_link, &cfg.tips[side])?;
-            let ok = c.names().iter().zip(ARM_JOINTS).all(|(n, want)| n.ends_with(want));
+            let ok = c
+                .names()
+                .iter()
+                .enumerate()
+                .all(|(k, n)| rpl_g1::arm_joint(k).is_some_and(|want| n.ends_with(want)));
             if !ok {
                 return Err(ArmsError::Joints { side, found: c.names().to_vec() });
             }

@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, SMatrix, SVector, Translation3, Unit, UnitQuaternion, 
 use thiserror::Error;
 
 /// Joints in an arm chain (shoulder pitch, roll, yaw, elbow, wrist roll, pitch, yaw).
-pub const ARM_DOF: usize = 7;
+pub const ARM_DOF: usize = rpl_g1::ARM_DOF;
 
 /// Why a chain could not be built or a target solved.
 #[derive(Debug, Error)]
