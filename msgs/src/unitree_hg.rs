@@ -328,8 +328,10 @@ pub fn words_to_bytes<const W: usize, const B: usize>(words: &[u32; W]) -> [u8; 
 
 const CRC_POLY: u32 = 0x04C1_1DB7;
 
-const CRC_TABLE: [u32; 256] = {
-    let mut t = [0u32; 256];
+/// `CRC_TABLES[k][i]`: the CRC register after byte `i` is followed by `k` zero bytes (the
+/// slicing-by-4 tables; `CRC_TABLES[0]` is the classic byte table).
+const CRC_TABLES: [[u32; 256]; 4] = {
+    let mut t = [[0u32; 256]; 4];
     let mut i = 0;
     while i < 256 {
         let mut c = (i as u32) << 24;
@@ -338,19 +340,33 @@ const CRC_TABLE: [u32; 256] = {
             c = if c & 0x8000_0000 != 0 { (c << 1) ^ CRC_POLY } else { c << 1 };
             b += 1;
         }
-        t[i] = c;
+        t[0][i] = c;
         i += 1;
+    }
+    let mut k = 1;
+    while k < 4 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev << 8) ^ t[0][(prev >> 24) as usize];
+            i += 1;
+        }
+        k += 1;
     }
     t
 };
 
-/// Unitree's `crc32_core` over `words` (table driven; same result as the bit-serial original).
+/// Unitree's `crc32_core` over `words` (a word at a time, slicing-by-4; the same result as the
+/// bit-serial original).
 pub fn crc32_core(words: &[u32]) -> u32 {
+    let t = &CRC_TABLES;
     let mut crc = 0xFFFF_FFFFu32;
     for w in words {
-        for byte in w.to_be_bytes() {
-            crc = (crc << 8) ^ CRC_TABLE[((crc >> 24) as u8 ^ byte) as usize];
-        }
+        let x = crc ^ w;
+        crc = t[3][(x >> 24) as usize]
+            ^ t[2][((x >> 16) & 0xFF) as usize]
+            ^ t[1][((x >> 8) & 0xFF) as usize]
+            ^ t[0][(x & 0xFF) as usize];
     }
     crc
 }
