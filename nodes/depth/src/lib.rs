@@ -49,6 +49,7 @@
 pub mod cubic;
 pub mod driver;
 pub mod node;
+pub mod node_loop;
 pub mod offline;
 pub mod zed;
 #[cfg(feature = "zed-sdk")]

@@ -115,6 +115,14 @@ impl<'a> DdsIo<'a> {
         self.node
     }
 
+    /// Registers another source (a device thread's wake-up) with the one wait.
+    pub fn register_source<S: mio::event::Source + ?Sized>(
+        &mut self,
+        source: &mut S,
+    ) -> Result<(), RuntimeError> {
+        self.waiter.register_source(source)
+    }
+
     /// The one wait of a node: until an input on a subscription made here, `deadline` (on
     /// [`Io::mono`]), the next heartbeat or shutdown. Returns [`Wake::Timeout`] when the
     /// deadline or a heartbeat came first.

@@ -26,6 +26,7 @@ pub mod client;
 pub mod file;
 pub mod gamepad;
 pub mod ik;
+pub mod node_loop;
 pub mod relay;
 pub mod terminal;
 

@@ -1,5 +1,6 @@
 //! `rpl-graph`: a launch profile's whole graph in one process. The same node loops the node
-//! binaries run over DDS (`SimLoop`, `BridgeLoop`, `PolicyLoop`s, `ScenarioLoop`) and the
+//! binaries run over DDS (`SimLoop`, `BridgeLoop`, `PolicyLoop`s, `ScenarioLoop`, `DepthLoop`,
+//! `TeleopLoop` without the operator's devices) and the
 //! launcher's monitor (`MonitorLoop`) are built from the profile's own node command lines
 //! (configs, `--set` overrides, sim time) and stepped on `rpl_runtime::bus` with a virtual clock:
 //! no threads, no DDS, no wall-clock waits, so a run is a pure function of the profile, the
@@ -9,9 +10,10 @@
 //! CDR bytes, as `rpl-record` writes); [`replay`] feeds a recording's inputs of one node back
 //! through the bus to that node alone and collects what it publishes.
 //!
-//! What it does not do (yet): depth preprocessing and teleop nodes are not in-process (a profile
-//! that has them is refused, naming the node); the profile's recorder node is left out (the tap
-//! records instead); a course verdict does not end the run early.
+//! What it does not do (yet): the operator's devices (a Vision Pro, a gamepad, keys) are not
+//! attached to an in-process teleop node; the profile's recorder node is left out (the tap
+//! records instead); a course verdict does not end the run early; other binaries (the depth
+//! driver) are refused, naming the node.
 
 use std::{
     collections::{BTreeMap, HashSet},
@@ -24,6 +26,7 @@ use std::{
 
 use clap::Parser;
 use rpl_bridge::{BridgeFile, config::Limits, node::BridgeLoop};
+use rpl_depth::node_loop::{DepthFile, DepthLoop};
 use rpl_launch::{
     LaunchError,
     monitor::Observed,
@@ -49,6 +52,10 @@ use rpl_scenario::{
 use rpl_sim::{
     Sim,
     node::{LoopStats, SimLoop, SimNodeConfig},
+};
+use rpl_teleop::{
+    file::TeleopFile,
+    node_loop::{Inputs, TeleopLoop},
 };
 
 /// Why a graph could not be built or run.
@@ -139,6 +146,9 @@ struct NodeArgs {
     name: Option<String>,
     #[command(flatten)]
     scenario: ScenarioArgs,
+    /// rpl-teleop: keys instead of the remote (no keys reach an in-process node).
+    #[arg(long)]
+    keyboard: bool,
 }
 
 /// One node's loop, whichever it is.
@@ -148,6 +158,8 @@ enum NodeKind {
     Bridge(BridgeLoop),
     Policy(PolicyLoop),
     Scenario(ScenarioLoop),
+    Depth(DepthLoop),
+    Teleop(TeleopLoop),
     Monitor(MonitorLoop),
 }
 
@@ -158,6 +170,8 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Bridge(l) => l.step(io),
             NodeKind::Policy(l) => l.step(io),
             NodeKind::Scenario(l) => l.step(io),
+            NodeKind::Depth(l) => l.step(io),
+            NodeKind::Teleop(l) => l.step(io),
             NodeKind::Monitor(l) => l.step(io),
         }
     }
@@ -168,6 +182,8 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Bridge(l) => l.finish(io),
             NodeKind::Policy(l) => l.finish(io),
             NodeKind::Scenario(l) => l.finish(io),
+            NodeKind::Depth(l) => l.finish(io),
+            NodeKind::Teleop(l) => l.finish(io),
             NodeKind::Monitor(l) => l.finish(io),
         }
     }
@@ -402,6 +418,23 @@ impl InProcess {
                 let l = ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
                 (io, NodeKind::Scenario(l))
             }
+            "rpl-depth-preprocess" => {
+                let file: DepthFile = args.common.load_config(None).map_err(config_err)?;
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l = DepthLoop::new(file.depth, &mut io).map_err(|e| build_err(e.into()))?;
+                (io, NodeKind::Depth(l))
+            }
+            "rpl-teleop" => {
+                let file: TeleopFile = args.common.load_config(None).map_err(config_err)?;
+                let mut io = bus
+                    .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
+                    .map_err(|e| build_err(e.into()))?;
+                let l = TeleopLoop::new(file, dir.as_deref(), Inputs::default(), &mut io)
+                    .map_err(build_err)?;
+                (io, NodeKind::Teleop(l))
+            }
             _ if cmd.role == Role::Recorder => unreachable!("the recorder is left out"),
             other => {
                 return Err(InProcessError::NotInProcess { node: name, bin: other.to_string() });
@@ -458,7 +491,10 @@ impl InProcess {
                     self.trajectory.extend(m.take_lines());
                     run.observed = m.observed();
                 }
-                NodeKind::Policy(_) | NodeKind::Scenario(_) => {}
+                NodeKind::Policy(_)
+                | NodeKind::Scenario(_)
+                | NodeKind::Depth(_)
+                | NodeKind::Teleop(_) => {}
             }
         }
         run.trajectory = self.trajectory.clone();

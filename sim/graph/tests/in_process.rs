@@ -43,11 +43,28 @@ fn the_same_profile_twice_in_one_process_gives_the_same_bits() {
 
 #[test]
 fn a_profile_with_a_node_that_does_not_run_in_process_is_refused_naming_it() {
-    let e = InProcess::build(&config("launch/falcon_sim_depth.yaml"), &GraphOptions::default())
-        .err()
-        .expect("refused");
-    assert!(matches!(e, InProcessError::NotInProcess { .. }), "{e}");
-    assert!(e.to_string().contains("does not run in-process"), "{e}");
+    let dir = std::env::temp_dir().join(format!("rpl-graph-refuse-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let profile = dir.join("p.yaml");
+    let sim = config("sim/falcon_g1_29dof.yaml");
+    let driver = config("depth/front_rear.yaml");
+    std::fs::write(
+        &profile,
+        format!(
+            "launch:\n  name: t\n  policy: none\n  target: sim\n  monitor: {{physics_dt: 0.005, \
+             decimation: 4, joints: 29, format: falcon, targets: [/rpl/action/lower]}}\n  nodes:\n\
+             \x20   - {{name: cams, bin: rpl-depth-driver, config: {}, health: /rpl/d}}\n\
+             \x20   - {{name: sim, bin: rpl-sim, config: {}, health: /rpl/sim, role: sim}}\n",
+            driver.display(),
+            sim.display()
+        ),
+    )
+    .expect("profile");
+    let o = GraphOptions { duration: Some(1.0), ..GraphOptions::default() };
+    let e = InProcess::build(&profile, &o).err().expect("refused");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(matches!(e, InProcessError::NotInProcess { ref node, .. } if node == "cams"), "{e}");
+    assert!(e.to_string().contains("rpl-depth-driver"), "{e}");
 }
 
 #[test]

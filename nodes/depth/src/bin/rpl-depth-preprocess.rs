@@ -18,12 +18,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use rpl_depth::node::{DepthConfig, DepthCore};
-use rpl_msgs::{
-    rpl_msgs::{DepthObservation, LocomotionCommand},
-    sensor_msgs::Image,
-};
-use rpl_runtime::{CommonArgs, Qos, RplNode, Wake};
+use rpl_depth::node_loop::{DepthFile, DepthLoop};
+use rpl_runtime::{CommonArgs, RplNode, run_dds};
 
 #[derive(Parser)]
 #[command(name = "rpl-depth-preprocess", version, about = "depth images -> policy observation")]
@@ -38,18 +34,12 @@ struct Args {
     offline: Option<Vec<PathBuf>>,
 }
 
-rpl_runtime::node_file! {
-    struct File {
-        depth: DepthConfig,
-    }
-}
-
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     if args.common.config.is_none() {
         bail!("--config FILE is required (e.g. config/depth/front_rear.yaml)");
     }
-    let file: File = args.common.load_config(None)?;
+    let file: DepthFile = args.common.load_config(None)?;
     if let Some([input, output]) = args.offline.as_deref() {
         let n = rpl_depth::offline::run(&file.depth.preprocess, input, output)
             .context("offline preprocessing")?;
@@ -57,53 +47,6 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let mut node = RplNode::start("/rpl", "depth_preprocess", &file.runtime, &args.common)?;
-    let mut cams = file
-        .depth
-        .cameras
-        .iter()
-        .map(|c| node.subscription::<Image>(&c.topic, Qos::Sensor))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut cmd =
-        node.subscription::<LocomotionCommand>(&file.depth.command_topic, Qos::Command)?;
-    let mut out = node.publisher::<DepthObservation>(&file.depth.output_topic, Qos::Sensor)?;
-    let mut waiter = node.waiter()?;
-    for c in cams.iter_mut() {
-        waiter.register(c)?;
-    }
-    waiter.register(&mut cmd)?;
-    let mut core = DepthCore::new(file.depth);
-    tracing::info!(cameras = cams.len(), modes = ?core.modes(), "depth preprocessing running");
-    loop {
-        let c = core.counters();
-        let counters = [
-            ("frames", c.frames),
-            ("observations", c.observations),
-            ("rejected", c.rejected),
-            ("overwritten", c.overwritten),
-            ("restarts", c.restarts),
-            ("failed", out.failed()),
-        ];
-        if node.wait(&mut waiter, None, &counters)? == Wake::Shutdown {
-            break;
-        }
-        let now = node.clock().now().as_secs_f64();
-        while let Some((m, _)) = cmd.take() {
-            core.on_command(&m, now);
-        }
-        for (i, sub) in cams.iter_mut().enumerate() {
-            while let Some((img, _)) = sub.take() {
-                if let Some(obs) = core.on_image(i, &img, now)
-                    && let Err(e) = out.publish(obs.clone())
-                {
-                    tracing::warn!(error = %e, "observation not sent");
-                }
-            }
-        }
-    }
-    let c = core.counters();
-    node.final_heartbeat(
-        "stopped",
-        &[("frames", c.frames), ("observations", c.observations), ("rejected", c.rejected)],
-    );
+    run_dds(&mut node, |io| Ok(DepthLoop::new(file.depth, io)?)).map_err(|e| anyhow::anyhow!(e))?;
     Ok(())
 }
