@@ -62,3 +62,5 @@ bridge:
     wait_for: [/rpl/action/lower]
     timeout: 2.0
   status_period: 0.1
+  topics:
+    targets: [/rpl/action/lower]   # the 12-DoF policy publishes no upper-body targets

@@ -76,8 +76,8 @@ pub const GROUND_TRUTH_TOPIC: &str = "/rpl/sim/ground_truth";
 pub const STATUS_TOPIC: &str = "/rpl/scenario/status";
 
 struct Timed {
-    clock_sub: Subscription<Clock>,
-    sim: bool,
+    /// `/clock`, on sim time only.
+    clock_sub: Option<Subscription<Clock>>,
     stamp_offset: f64,
     wall_start: f64,
     republish: Duration,
@@ -160,8 +160,11 @@ impl ScenarioLoop {
                 let wall_start = io.clock().now().as_secs_f64();
                 tracing::info!(scenario = %scenario.name, duration = scenario.duration(), sim_time = sim, "scenario running");
                 Kind::Timed(Timed {
-                    clock_sub: io.subscription(rpl_runtime::io::CLOCK_TOPIC, Qos::Control)?,
-                    sim,
+                    clock_sub: if sim {
+                        Some(io.subscription(rpl_runtime::io::CLOCK_TOPIC, Qos::Control)?)
+                    } else {
+                        None
+                    },
                     // On wall time, commands carry absolute stamps; on sim time, the sim's.
                     stamp_offset: if sim { 0.0 } else { wall_start },
                     wall_start,
@@ -221,14 +224,13 @@ impl ScenarioLoop {
     fn step_timed(&mut self, io: &impl Io) -> Next {
         let Kind::Timed(st) = &mut self.kind else { return Next::Input };
         let mut advanced = false;
-        if st.sim {
-            while let Some((c, _)) = st.clock_sub.take() {
+        if let Some(clock) = st.clock_sub.as_mut() {
+            while let Some((c, _)) = clock.take() {
                 let t = c.clock.as_secs_f64();
                 advanced |= t > st.now;
                 st.now = st.now.max(t);
             }
         } else {
-            while st.clock_sub.take().is_some() {}
             let t = io.clock().now().as_secs_f64() - st.wall_start;
             advanced = t > st.now;
             st.now = t;

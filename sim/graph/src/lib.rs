@@ -319,7 +319,8 @@ impl InProcess {
         let mut mio = bus
             .io("/rpl/launch", false, Duration::from_secs(1))
             .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
-        let monitor = MonitorLoop::new(profile.monitor.clone(), true, &mut mio)
+        let sim = profile.target == rpl_launch::profile::Target::Sim;
+        let monitor = MonitorLoop::new(profile.monitor.clone(), sim, &mut mio)
             .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
         nodes.push(Node {
             name: "monitor".into(),
@@ -448,9 +449,90 @@ impl InProcess {
         &self.profile
     }
 
-    /// The bus (for a tap).
+    /// The bus (for a tap, or its topics).
     pub fn bus(&self) -> &Bus {
         &self.bus
+    }
+
+    /// Where the graph's nodes disagree on a run-wide value, one line each (empty: they agree):
+    /// the physics period (the monitor's, the sim's), each policy's decimation and first tick
+    /// (against the monitor's, its own control period, the bridge's lockstep), the sim's height
+    /// scan period (against a teacher's decimation).
+    pub fn disagreements(&self) -> Vec<String> {
+        let m = &self.profile.monitor;
+        let mut out = Vec::new();
+        let mut check = |what: String, a: f64, b: f64| {
+            if (a - b).abs() > 1e-9 * a.abs().max(b.abs()).max(1.0) {
+                out.push(format!("{what}: {a} vs {b}"));
+            }
+        };
+        let sim = self.nodes.iter().find_map(|n| match &n.kind {
+            NodeKind::Sim(s) => Some(s.sim().config()),
+            _ => None,
+        });
+        let bridge = self.nodes.iter().find_map(|n| match &n.kind {
+            NodeKind::Bridge(b) => Some(b.bridge().config()),
+            _ => None,
+        });
+        if let Some(s) = sim {
+            check(
+                "sim.timestep vs the profile's monitor.physics_dt".into(),
+                s.timestep,
+                m.physics_dt,
+            );
+        }
+        for n in &self.nodes {
+            let NodeKind::Policy(p) = &n.kind else { continue };
+            let t = &p.core().policy().spec().timing;
+            let name = &n.name;
+            let dec = f64::from(t.decimation);
+            check(
+                format!("{name}: policy.timing.decimation vs monitor.decimation"),
+                dec,
+                f64::from(m.decimation),
+            );
+            check(
+                format!("{name}: policy.timing.first_tick vs monitor.first_tick"),
+                f64::from(t.first_tick),
+                f64::from(m.first_tick),
+            );
+            check(
+                format!("{name}: policy.timing.control_dt vs decimation x physics_dt"),
+                t.control_dt,
+                dec * m.physics_dt,
+            );
+            if let Some(b) = bridge.filter(|b| b.lockstep.enabled) {
+                check(
+                    format!("{name}: decimation vs bridge.lockstep.decimation"),
+                    dec,
+                    f64::from(b.lockstep.decimation),
+                );
+                check(
+                    format!("{name}: first_tick vs bridge.lockstep.first_tick"),
+                    f64::from(t.first_tick),
+                    f64::from(b.lockstep.first_tick),
+                );
+            }
+            if let Some(s) = sim.filter(|s| s.height_scan.enabled && p.core().reads_height_scan()) {
+                check(
+                    format!("{name}: decimation vs sim.height_scan.every"),
+                    dec,
+                    f64::from(s.height_scan.every),
+                );
+            }
+        }
+        out
+    }
+
+    /// The graph's topics that some node reads but none writes (type mismatches were refused
+    /// when the graph was built), sorted.
+    pub fn unwritten_topics(&self) -> Vec<(String, &'static str)> {
+        self.bus
+            .topics()
+            .into_iter()
+            .filter(|(_, _, writers, readers)| *readers > 0 && *writers == 0)
+            .map(|(t, ty, _, _)| (t, ty))
+            .collect()
     }
 
     /// Runs the graph until the sim is done (its `duration`), or `limit` of virtual time.

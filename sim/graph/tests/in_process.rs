@@ -99,3 +99,15 @@ fn a_recorded_run_replayed_to_the_policy_alone_gives_its_outputs_bit_for_bit() {
     assert!(r2.outputs != r.recorded);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_decimation_that_drifted_from_the_profile_is_named() {
+    let profile = config("launch/falcon_sim.yaml");
+    let g = InProcess::build(&profile, &opts("falcon_walk_fwd", 1.0)).expect("graph");
+    assert_eq!(g.disagreements(), Vec::<String>::new());
+    let mut o = opts("falcon_walk_fwd", 1.0);
+    o.sets.push(("policy".into(), "policy.timing.decimation=5".into()));
+    let d = InProcess::build(&profile, &o).expect("graph").disagreements();
+    assert!(d.iter().any(|l| l.contains("policy.timing.decimation vs monitor.decimation")), "{d:?}");
+    assert!(d.iter().any(|l| l.contains("bridge.lockstep.decimation")), "{d:?}");
+}

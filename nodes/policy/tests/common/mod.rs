@@ -64,7 +64,8 @@ pub fn rpl_fixture(name: &str) -> Option<PathBuf> {
 }
 
 fn script() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/make_rpl.py")
+    // Relative to the workspace, so another crate's tests may include this module too.
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../nodes/policy/fixtures/make_rpl.py")
 }
 
 /// FNV-1a of the script, so an edited script makes new fixtures.
