@@ -106,6 +106,7 @@ pub struct ScenarioLoop {
     loco: Publisher<LocomotionCommand>,
     upper: Publisher<UpperBodyCommand>,
     kind: Kind,
+    end_on_verdict: bool,
 }
 
 /// The course's state as a message.
@@ -175,7 +176,14 @@ impl ScenarioLoop {
                 })
             }
         };
-        Ok(ScenarioLoop { scenario, loco, upper, kind })
+        Ok(ScenarioLoop { scenario, loco, upper, kind, end_on_verdict: false })
+    }
+
+    /// With `yes`, a course's loop is done once its verdict is final (after publishing it), so
+    /// a graph that ends on this node ends with the verdict. The node binary keeps running until
+    /// the launcher stops it (the launcher ends the run on the latched status).
+    pub fn set_end_on_verdict(&mut self, yes: bool) {
+        self.end_on_verdict = yes;
     }
 
     /// Locomotion commands sent.
@@ -312,7 +320,8 @@ impl<I: Io> NodeLoop<I> for ScenarioLoop {
             Kind::Timed(_) => self.step_timed(io),
             Kind::Course(_) => {
                 self.step_course();
-                Next::Input
+                let decided = self.course().is_some_and(|r| *r.verdict() != Verdict::Running);
+                if self.end_on_verdict && decided { Next::Done } else { Next::Input }
             }
         })
     }

@@ -33,13 +33,14 @@ use rpl_launch::{
     profile::{NodeCommand, Pace, Profile, Role, RunOptions},
     watch::MonitorLoop,
 };
+use rpl_msgs::rpl_msgs::NodeHealth;
 use rpl_policy::{PolicyFile, node_loop::PolicyLoop};
 use rpl_recorder::{
     CompressionKind, McapSink,
     play::{Selection, plan},
 };
 use rpl_runtime::{
-    CommonArgs, Io, LoopError, Next, NodeLoop, RuntimeConfig,
+    CommonArgs, Io, LoopError, Next, NodeLoop, Qos, RuntimeConfig, Subscription,
     bus::{Bus, BusIo, BusSample, Graph, GraphEnd, GraphError},
     config::ConfigError,
     dds::dds_topic,
@@ -47,6 +48,7 @@ use rpl_runtime::{
 };
 use rpl_scenario::{
     ScenarioFile,
+    course::Verdict,
     node::{ScenarioArgs, ScenarioLoop},
 };
 use rpl_sim::{
@@ -161,6 +163,33 @@ enum NodeKind {
     Depth(DepthLoop),
     Teleop(TeleopLoop),
     Monitor(MonitorLoop),
+    Health(HealthWatch),
+}
+
+/// Keeps every node's last heartbeat (its counters).
+struct HealthWatch {
+    sub: Subscription<NodeHealth>,
+    last: BTreeMap<String, NodeHealth>,
+}
+
+impl HealthWatch {
+    fn drain(&mut self) {
+        while let Some((h, _)) = self.sub.take() {
+            self.last.insert(h.node.clone(), h);
+        }
+    }
+}
+
+impl<I: Io> NodeLoop<I> for HealthWatch {
+    fn step(&mut self, _io: &mut I) -> Result<Next, LoopError> {
+        self.drain();
+        Ok(Next::Input)
+    }
+
+    fn finish(&mut self, _io: &mut I) -> Result<(), LoopError> {
+        self.drain();
+        Ok(())
+    }
 }
 
 impl<I: Io> NodeLoop<I> for NodeKind {
@@ -173,6 +202,7 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Depth(l) => l.step(io),
             NodeKind::Teleop(l) => l.step(io),
             NodeKind::Monitor(l) => l.step(io),
+            NodeKind::Health(l) => l.step(io),
         }
     }
 
@@ -185,6 +215,7 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Depth(l) => l.finish(io),
             NodeKind::Teleop(l) => l.finish(io),
             NodeKind::Monitor(l) => l.finish(io),
+            NodeKind::Health(l) => l.finish(io),
         }
     }
 }
@@ -252,6 +283,32 @@ pub struct GraphRun {
     pub trajectory: Vec<String>,
     /// What the monitor saw.
     pub observed: Observed,
+    /// A course scenario's outcome.
+    pub course: Option<CourseOutcome>,
+    /// Every node's last heartbeat (its final counters), by node name (e.g. `/rpl/bridge`).
+    pub health: BTreeMap<String, NodeHealth>,
+}
+
+impl GraphRun {
+    /// Counter `name` of node `node`'s last heartbeat.
+    pub fn counter(&self, node: &str, name: &str) -> Option<u64> {
+        let h = self.health.get(node)?;
+        let i = h.counter_names.iter().position(|n| n == name)?;
+        h.counter_values.get(i).copied()
+    }
+}
+
+/// Where a course scenario's run stood when the graph ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CourseOutcome {
+    /// The verdict (`Running` if the run ended first).
+    pub verdict: Verdict,
+    /// The phase (stand, pause, forward, backward, done).
+    pub phase: &'static str,
+    /// Pelvis x (m).
+    pub progress: f64,
+    /// Legs passed.
+    pub legs_passed: u32,
 }
 
 fn parse(cmd: &NodeCommand) -> Result<NodeArgs, InProcessError> {
@@ -331,6 +388,18 @@ impl InProcess {
         for cmd in &commands {
             nodes.push(Self::node(&bus, cmd)?);
         }
+        // Last, so that it drains every node's final heartbeat when the graph finishes.
+        let mut hio = bus
+            .io("/rpl/graph", false, Duration::from_secs(1))
+            .map_err(|e| InProcessError::Build { node: "health".into(), source: e.into() })?;
+        let health = HealthWatch {
+            sub: hio
+                .subscription(rpl_runtime::health::HEALTH_TOPIC, Qos::Monitor)
+                .map_err(|e| InProcessError::Build { node: "health".into(), source: e.into() })?,
+            last: BTreeMap::new(),
+        };
+        let kind = NodeKind::Health(health);
+        nodes.push(Node { name: "health".into(), io: Some(hio), kind, ends_run: false });
         let trajectory = match &nodes[0].kind {
             NodeKind::Monitor(m) => vec![m.csv_header()],
             _ => Vec::new(),
@@ -416,8 +485,13 @@ impl InProcess {
                 let mut io = bus
                     .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
                     .map_err(|e| build_err(e.into()))?;
-                let l = ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
-                (io, NodeKind::Scenario(l))
+                let mut l =
+                    ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
+                // A course's verdict ends the run, as it ends a launcher's run.
+                let course = l.course().is_some();
+                l.set_end_on_verdict(course);
+                let kind = NodeKind::Scenario(l);
+                return Ok(Node { name, io: Some(io), kind, ends_run: course });
             }
             "rpl-depth-preprocess" => {
                 let file: DepthFile = args.common.load_config(None).map_err(config_err)?;
@@ -561,6 +635,8 @@ impl InProcess {
             bridge_timeouts: 0,
             trajectory: Vec::new(),
             observed: Observed::default(),
+            course: None,
+            health: BTreeMap::new(),
         };
         for n in &mut self.nodes {
             match &mut n.kind {
@@ -573,10 +649,16 @@ impl InProcess {
                     self.trajectory.extend(m.take_lines());
                     run.observed = m.observed();
                 }
-                NodeKind::Policy(_)
-                | NodeKind::Scenario(_)
-                | NodeKind::Depth(_)
-                | NodeKind::Teleop(_) => {}
+                NodeKind::Scenario(s) => {
+                    run.course = s.course().map(|c| CourseOutcome {
+                        verdict: c.verdict().clone(),
+                        phase: c.phase(),
+                        progress: c.progress(),
+                        legs_passed: c.legs_passed(),
+                    });
+                }
+                NodeKind::Health(h) => run.health = std::mem::take(&mut h.last),
+                NodeKind::Policy(_) | NodeKind::Depth(_) | NodeKind::Teleop(_) => {}
             }
         }
         run.trajectory = self.trajectory.clone();

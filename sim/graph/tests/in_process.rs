@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use rpl_graph::{GraphOptions, InProcess, InProcessError};
 use rpl_runtime::bus::GraphEnd;
+use rpl_scenario::course::Verdict;
 
 fn config(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config").join(rel)
@@ -108,6 +109,47 @@ fn a_decimation_that_drifted_from_the_profile_is_named() {
     let mut o = opts("falcon_walk_fwd", 1.0);
     o.sets.push(("policy".into(), "policy.timing.decimation=5".into()));
     let d = InProcess::build(&profile, &o).expect("graph").disagreements();
-    assert!(d.iter().any(|l| l.contains("policy.timing.decimation vs monitor.decimation")), "{d:?}");
+    assert!(
+        d.iter().any(|l| l.contains("policy.timing.decimation vs monitor.decimation")),
+        "{d:?}"
+    );
     assert!(d.iter().any(|l| l.contains("bridge.lockstep.decimation")), "{d:?}");
+}
+
+/// A course on the flat floor, short enough for a debug build: 1 m forward, then back.
+const FLAT_COURSE: &str = "\
+scenario:
+  name: flat_course
+  period: 0.02
+  course:
+    terrain: {family: flat}
+    speed: 0.5
+    start_delay: 1.0
+    pause: 1.0
+    check_period: 0.2
+    fall_height: 0.45
+    heading: {line_y: 0.0}
+    legs:
+      - {direction: forward, stop_x: 1.0, success_x: 0.9, time_limit: 5.0}
+      - {direction: backward, stop_x: 0.3, success_x: 0.5, time_limit: 5.0}
+";
+
+#[test]
+fn a_course_verdict_ends_the_in_process_run() {
+    let dir = std::env::temp_dir().join(format!("rpl-graph-course-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let scenario = dir.join("flat_course.yaml");
+    std::fs::write(&scenario, FLAT_COURSE).expect("scenario");
+    let o = GraphOptions { scenario: Some(scenario), ..GraphOptions::default() };
+    let mut g = InProcess::build(&config("launch/falcon_sim.yaml"), &o).expect("graph");
+    let run = g.run(None).expect("run");
+    let course = run.course.clone().expect("a course outcome");
+    // FALCON walks 1 m forward and back on the flat floor: PASS, both legs, and the run ends
+    // at the verdict, before the course's longest 12.2 s.
+    assert!(matches!(course.verdict, Verdict::Pass(_)), "{course:?}");
+    assert_eq!(course.legs_passed, 2);
+    assert_eq!(run.end, GraphEnd::Done("scenario".into()));
+    assert!(run.sim_time > 4.0 && run.sim_time < 12.0, "{}", run.sim_time);
+    assert!(!run.observed.fell);
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,14 +1,15 @@
 //! `rpl-graph`: runs a launch profile's whole graph in one process on the in-memory bus (see the
 //! crate docs), writes `trajectory.csv` and `summary.json` into `--out` and every sample to the
 //! MCAP file `--record` if given, and prints a summary: sim time, wall time, real-time factor,
-//! motion, fall.
+//! motion, fall, a course's verdict. Exit status: 0, 3 a fall, 4 a course not passed, 2 an error.
 
-use std::{path::PathBuf, time::Duration};
+use std::{path::PathBuf, process::ExitCode, time::Duration};
 
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_graph::{GraphOptions, InProcess};
 use rpl_launch::profile::{Pace, resolve};
+use rpl_scenario::course::Verdict;
 
 #[derive(Parser)]
 #[command(name = "rpl-graph", version, about = "run a launch profile in one process")]
@@ -39,7 +40,18 @@ struct Args {
     log: String,
 }
 
-fn main() -> anyhow::Result<()> {
+/// Exit status as `rpl-launch`'s: 3 a fall, 4 a course not passed, 2 an error.
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("rpl-graph: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     rpl_runtime::logging::init(rpl_runtime::logging::LogFormat::Text, Some(&args.log));
     let profile = resolve(&args.profile, "launch")?;
@@ -75,6 +87,12 @@ fn main() -> anyhow::Result<()> {
         "sim_lockstep_timeouts": run.sim.timeouts,
         "bridge_lockstep_timeouts": run.bridge_timeouts,
         "observed": o,
+        "course": run.course.as_ref().map(|c| serde_json::json!({
+            "verdict": verdict(&c.verdict),
+            "phase": c.phase,
+            "progress": c.progress,
+            "legs_passed": c.legs_passed,
+        })),
     });
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -101,5 +119,28 @@ fn main() -> anyhow::Result<()> {
             None => "no fall".into(),
         }
     );
-    Ok(())
+    if let Some(c) = &run.course {
+        println!(
+            "course: {} ({}, pelvis x {:.2} m, {} legs passed)",
+            verdict(&c.verdict),
+            c.phase,
+            c.progress,
+            c.legs_passed
+        );
+    }
+    Ok(if o.fell_t.is_some() {
+        ExitCode::from(3)
+    } else if run.course.as_ref().is_some_and(|c| !matches!(c.verdict, Verdict::Pass(_))) {
+        ExitCode::from(4)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn verdict(v: &Verdict) -> String {
+    match v {
+        Verdict::Running => "not decided".into(),
+        Verdict::Pass(r) => format!("PASS: {r}"),
+        Verdict::Fail(r) => format!("FAIL: {r}"),
+    }
 }
