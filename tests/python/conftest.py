@@ -80,6 +80,19 @@ def stop_echo(p: subprocess.Popen) -> list:
     return [json.loads(line) for line in Path(p.path).read_text().splitlines() if line.startswith("{")]
 
 
+def wait_echoed(p: subprocess.Popen, pred, timeout=30) -> list:
+    """Waits until the messages an `echo_to_file` printed so far (whole lines) satisfy `pred`
+    (a function of the list); fails with the last few after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        text = Path(p.path).read_text()
+        msgs = [json.loads(line) for line in text[:text.rfind("\n") + 1].splitlines() if line.startswith("{")]
+        if pred(msgs):
+            return msgs
+        assert time.monotonic() < deadline, f"{p.path}: {len(msgs)} messages, the last {msgs[-3:]}"
+        time.sleep(0.05)
+
+
 def rpl_json_lines(*args: str, stdin: str = "") -> list:
     return [json.loads(line) for line in run_rpl(*args, stdin=stdin).splitlines() if line.strip()]
 
@@ -96,6 +109,38 @@ def recorder(tmp_path, name, topics, net):
     lines = [f"    - {{topic: {t}, type: {ty}" + (f", qos: {q}}}" if q else "}") for t, ty, q in topics]
     cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n" + "\n".join(lines) + "\n")
     return ([bin_dir() / "rpl-record", "--config", cfg, "--output", tmp_path / f"{name}.mcap", *net], "recording")
+
+
+def recorded_counts(path) -> dict:
+    """Messages per topic in an MCAP file that may still be being written (rpl-record closes a
+    chunk at least every flush period): what its whole chunks hold so far."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    counts, topics = {}, {}
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    t = topics[record.channel_id]
+                    counts[t] = counts.get(t, 0) + 1
+    except Exception:  # not there yet, or the chunk being written
+        pass
+    return counts
+
+
+def wait_recorded(path, want: dict, timeout=60) -> dict:
+    """Waits until the MCAP file at `path` (being written by rpl-record) holds at least `want`
+    ({topic: count}) messages; fails naming what it holds after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        got = recorded_counts(path)
+        if all(got.get(t, 0) >= n for t, n in want.items()):
+            return got
+        assert time.monotonic() < deadline, f"{path}: recorded {got}, waiting for {want}"
+        time.sleep(0.1)
 
 
 @contextlib.contextmanager

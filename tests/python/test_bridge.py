@@ -44,6 +44,22 @@ def matched(writer, timeout=15):
     time.sleep(0.5)
 
 
+def until(pred, what, timeout=10.0):
+    """Waits until `pred()` holds; fails with `what()` after `timeout` s."""
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, what()
+        time.sleep(0.02)
+
+
+def take_until(reader, got, n, timeout=5.0):
+    """Takes from `reader` into `got` until it holds `n` samples or `timeout` s pass."""
+    end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < end:
+        got += reader.take(512)
+        time.sleep(0.01)
+
+
 def start(name, *args, log=None, bins=None):
     return subprocess.Popen([str((bins or bin_dir()) / name), *args], stdout=subprocess.DEVNULL,
                             stderr=log or subprocess.DEVNULL)
@@ -101,8 +117,7 @@ def test_bridge_against_a_unitree_sdk_robot_peer():
             w.write(lowstate(q0))
             time.sleep(0.005)
             got += r.take(64)
-        time.sleep(0.1)
-        got += r.take(512)
+        take_until(r, got, 100)
         assert len(got) >= 80, f"one LowCmd per LowState: {len(got)} for 100"
         for c in got:
             check_lowcmd(c, 7)
@@ -113,8 +128,7 @@ def test_bridge_against_a_unitree_sdk_robot_peer():
             w.write(lowstate(q0, buttons=4 if k >= 2 else 0))  # bit 2 = start
             time.sleep(0.005)
             ramp += r.take(64)
-        time.sleep(0.1)
-        ramp += r.take(512)
+        take_until(r, ramp, 200)
         gained = [c for c in ramp if c.motor_cmd[3].kp > 0]
         assert gained, "the start button starts the ramp"
         for c in ramp:
@@ -198,8 +212,8 @@ def test_fault_injection_against_the_sim(tmp_path):
                                    source="attacker", joint_indices=list(range(15)), q=[math.nan] * 15, kp=[], kd=[]))
             cmd_w.write(walk)
             time.sleep(0.02)
-        time.sleep(0.3)
-        assert rec.latest_state().targets_rejected >= before + 20
+        until(lambda: rec.latest_state().targets_rejected >= before + 20,
+              lambda: f"{rec.latest_state().targets_rejected - before} of 20 NaN targets rejected")
         assert rec.latest_state().state == STATE_ACTIVE
         # 2. Corrupt LowState frames alongside the sim's.
         lw = DataWriter(dp, Topic(dp, "rt/lowstate", LowState_))
@@ -211,8 +225,8 @@ def test_fault_injection_against_the_sim(tmp_path):
             lw.write(bad)
             cmd_w.write(walk)
             time.sleep(0.02)
-        time.sleep(0.3)
-        assert rec.latest_state().lowstate_rejected >= before + 20
+        until(lambda: rec.latest_state().lowstate_rejected >= before + 20,
+              lambda: f"{rec.latest_state().lowstate_rejected - before} of 20 corrupt LowStates rejected")
         assert rec.latest_state().state == STATE_ACTIVE, "corrupt frames must not disturb the bridge"
         # 3. Stop the policy mid-walk.
         for k in range(10):
@@ -224,7 +238,11 @@ def test_fault_injection_against_the_sim(tmp_path):
         t_damp = rec.wait_state(STATE_DAMPING, 5)
         assert t_damp - t_kill < 1.5, f"damping after {t_damp - t_kill:.2f} s (watchdog 0.31 s)"
         assert rec.latest_state().faults & FAULT_TARGETS_STALE
-        time.sleep(0.2)
+
+        def damping_sent():
+            with rec.lock:
+                return any(t >= t_damp and all(m.kp == 0.0 for m in c.motor_cmd[:29]) for t, c in rec.lowcmd)
+        until(damping_sent, lambda: "no damping LowCmd after the damping status")
         with rec.lock:
             cmds = [c for _, c in rec.lowcmd]
         assert cmds

@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from conftest import REPO, bin_dir, next_domain, recorder, running
+from conftest import REPO, bin_dir, next_domain, recorder, running, wait_recorded
 from test_launch import launch
 
 
@@ -99,7 +99,11 @@ def test_a_recording_replayed_through_the_driver_is_relayed_with_its_stamps(dept
                                  for a in ("--topic", f"/{cam}/zed_node/depth/{kind}")], "--rate", "1",
                                "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=120)
         assert play.returncode == 0, play.stdout + play.stderr
-        time.sleep(1.0)  # the last frames reach the recorder
+        # The last frames reach the recorder.
+        wait_recorded(tmp_path / "relayed.mcap", {
+            f"/rpl/depth/{cam}{kind}": len(msgs[f"/{cam}/zed_node/depth/{src}"])
+            for cam in ("front", "rear") for kind, src in (("", "depth_registered"), ("/camera_info", "camera_info"))
+        })
     relayed = read(tmp_path / "relayed.mcap")
     for cam in ("front", "rear"):
         sent = [stamp(i.header) for i in msgs[f"/{cam}/zed_node/depth/depth_registered"]]

@@ -246,6 +246,14 @@ def _alive(pid):
         return False
 
 
+def _left_running(pids, timeout=10):
+    """The nodes of `pids` ({name: pid}) still alive after up to `timeout` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and any(_alive(pid) for pid in pids.values()):
+        time.sleep(0.1)
+    return [n for n, pid in pids.items() if _alive(pid)]
+
+
 @pytest.mark.parametrize("victim,safe", [
     ("policy", "bridge damping"), ("scenario", "bridge damping"), ("sim", "bridge damping"),
     ("bridge", "sim stopped"),
@@ -263,8 +271,7 @@ def test_killing_a_node_fails_the_run_in_a_safe_state(victim, safe, tmp_root):
     if safe == "bridge damping":
         assert summary["bridge"]["state"] == "DAMPING"
     assert 1.9 < summary["sim_time"] < 10.0
-    time.sleep(0.2)
-    assert not [n for n, pid in pids.items() if _alive(pid)], "no node left running"
+    assert not _left_running(pids), "no node left running"
 
 
 def test_a_killed_launcher_leaves_no_orphans(tmp_root):
@@ -281,10 +288,7 @@ def test_a_killed_launcher_leaves_no_orphans(tmp_root):
     finally:
         if p.poll() is None:
             p.kill()
-    end = time.monotonic() + 10
-    while time.monotonic() < end and any(_alive(pid) for pid in pids.values()):
-        time.sleep(0.1)
-    assert not [n for n, pid in pids.items() if _alive(pid)], "nodes outlived the launcher"
+    assert not _left_running(pids), "nodes outlived the launcher"
 
 
 def test_bad_options_are_named(tmp_root):

@@ -17,7 +17,7 @@ from mcap.records import Message
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
-from conftest import REPO, bin_dir, next_domain, recorder, running
+from conftest import REPO, bin_dir, next_domain, recorder, running, wait_recorded
 from test_launch import kill_mid_run, launch, read_csv
 
 
@@ -162,7 +162,9 @@ def test_replaying_state_and_commands_into_a_fresh_policy_gives_identical_target
                                "--wait-for-readers", "60", *net], capture_output=True, text=True, timeout=180)
         assert play.returncode == 0, play.stdout + play.stderr
         assert "(0 failed)" in play.stdout, play.stdout
-        time.sleep(0.5)  # the last targets reach the recorder
+        # The last targets reach the recorder.
+        wait_recorded(tmp_path / "replayed.mcap", {t: sum(1 for k in recorded if k[0] == t)
+                                                   for t in ("/rpl/action/lower", "/rpl/action/upper")})
     replayed = _actions(tmp_path / "replayed.mcap")
     assert set(replayed) == set(recorded), (len(replayed), len(recorded))
     differ = [k for k in recorded if replayed[k] != recorded[k]]

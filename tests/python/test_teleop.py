@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import REPO, bin_dir, echo_to_file, next_domain, rpl_bin, stop_echo
+from conftest import REPO, bin_dir, echo_to_file, next_domain, rpl_bin, stop_echo, wait_echoed
 
 X, Y = 1 << 10, 1 << 11
 
@@ -24,6 +24,11 @@ def state(t, buttons=0, ly=0.0):
         "quaternion": [1.0, 0.0, 0.0, 0.0], "gyroscope": [0.0] * 3, "accelerometer": [0.0] * 3,
         "rpy": [0.0] * 3, "projected_gravity": [0.0, 0.0, -1.0],
         "remote": {"buttons": buttons, "lx": 0.0, "ly": ly, "rx": 0.0, "ry": 0.0}})
+
+
+def walked_then_stopped(cmds):
+    """Some command walked, and the last one is stance at rest."""
+    return any(c["mode"] == 1 for c in cmds) and cmds[-1]["mode"] == 0 and cmds[-1]["vx"] == 0.0
 
 
 def start(tmp_path, net, *extra, stdin=None, config="g1_remote.yaml"):
@@ -81,7 +86,8 @@ def test_the_remote_walks_the_command_and_a_stalled_remote_stops_it(tmp_path):
             lines.append(state(t, buttons, ly=1.0))
             t += 0.01
         publish_states(lines, net)
-        time.sleep(2.0)  # the stall: teleop eases down on its own clock
+        # The stall: teleop eases down on its own clock.
+        wait_echoed(echo, walked_then_stopped)
     finally:
         cmds = stop(teleop, echo)
     stamped = [(c["header"]["stamp"]["sec"] + c["header"]["stamp"]["nanosec"] * 1e-9, c) for c in cmds]
@@ -109,7 +115,7 @@ def test_keys_on_stdin_drive_the_command_and_closing_stdin_stops_it(tmp_path):
         teleop.stdin.flush()
         publish_states([state(1.0 + 0.01 * k) for k in range(300)], net)  # the remote itself idle
         teleop.stdin.close()
-        time.sleep(2.0)
+        wait_echoed(echo, walked_then_stopped)
     finally:
         cmds = stop(teleop, echo)
     walking = [c for c in cmds if c["mode"] == 1]
