@@ -7,6 +7,7 @@ LowStates, commands and raw depth images: they must be equal, value for value, o
 with the start-up, depth pushes every 5 steps and a stand <-> walk switch. onnxruntime on the dumped
 inputs gives the dumped actions. The course itself: with random weights the robot falls, and the
 summary must say FAIL with that reason; with the real weights in $RPL_MODELS it must PASS.
+The teacher stepping on its tick's height scan runs in one process (sim/graph/tests/rpl.rs).
 """
 
 import json
@@ -204,19 +205,6 @@ def test_two_policy_nodes_walk_exactly_as_one(fixtures, tmp_path):
             upper = next(n for n in summary["nodes"] if n["name"] == "upper")
             assert upper["counters"]["steps"] >= 200 and upper["counters"]["peer_waits_timed_out"] == 0, upper
     assert runs["rpl_sim_course"] == runs["rpl_sim_course_split"]
-
-
-def test_a_teacher_runs_on_the_height_scan(fixtures, tmp_path):
-    """The teacher's stand-in on the course in lockstep: each step waits for its tick's height
-    scan, and the course says FAIL (random weights fall) with the reason."""
-    code, summary, out = launch(
-        tmp_path / "run", "--profile", "rpl_sim_course_teacher",
-        "--set", f"policy:policy.model={fixtures / 'rpl_teacher_fixture.onnx'}", bins=release_bin_dir())
-    policy = next(n for n in summary["nodes"] if n["name"] == "policy")
-    c = policy["counters"]
-    assert c["steps"] > 10 and c["perception_messages"] >= c["steps"], c
-    assert c["perception_waits_timed_out"] == 0 and c["stale_perception"] == 0, c
-    assert summary["task"]["verdict"] == "FAIL", summary["task"]
 
 
 @pytest.mark.parametrize("terrain", ["stairs_up", "stairs_down", "slopes", "stepping_stones_columns"])
