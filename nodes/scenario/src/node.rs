@@ -106,7 +106,6 @@ pub struct ScenarioLoop {
     loco: Publisher<LocomotionCommand>,
     upper: Publisher<UpperBodyCommand>,
     kind: Kind,
-    end_on_verdict: bool,
 }
 
 /// The course's state as a message.
@@ -176,14 +175,7 @@ impl ScenarioLoop {
                 })
             }
         };
-        Ok(ScenarioLoop { scenario, loco, upper, kind, end_on_verdict: false })
-    }
-
-    /// With `yes`, a course's loop is done once its verdict is final (after publishing it), so
-    /// a graph that ends on this node ends with the verdict. The node binary keeps running until
-    /// the launcher stops it (the launcher ends the run on the latched status).
-    pub fn set_end_on_verdict(&mut self, yes: bool) {
-        self.end_on_verdict = yes;
+        Ok(ScenarioLoop { scenario, loco, upper, kind })
     }
 
     /// Locomotion commands sent.
@@ -320,8 +312,7 @@ impl<I: Io> NodeLoop<I> for ScenarioLoop {
             Kind::Timed(_) => self.step_timed(io),
             Kind::Course(_) => {
                 self.step_course();
-                let decided = self.course().is_some_and(|r| *r.verdict() != Verdict::Running);
-                if self.end_on_verdict && decided { Next::Done } else { Next::Input }
+                Next::Input
             }
         })
     }

@@ -1,8 +1,7 @@
 //! The scenario node's loop on a course (`ScenarioLoop`) in-process on the bus with a virtual
 //! clock, fed a scripted ground truth: a fall is judged at the next 5 Hz check and published
-//! on the latched status; with `set_end_on_verdict` the loop is done at the verdict (so an
-//! in-process graph ends there), without it the loop goes on (the node binary waits for the
-//! launcher). Neither test waits on the wall clock.
+//! on the latched status with its reason; a robot standing stays running. (The launcher's
+//! judge ends the run on the verdict: rpl-launch's `watch::SupervisorLoop`.)
 
 use std::{
     path::{Path, PathBuf},
@@ -56,8 +55,8 @@ impl<I: Io> NodeLoop<I> for Truth {
     }
 }
 
-/// Runs the course scenario against the scripted truth; returns it, the loop and the end.
-fn run(end_on_verdict: bool, fall_at: Duration, end: Duration) -> (Truth, ScenarioLoop, GraphEnd) {
+/// Runs the course scenario against the scripted truth to `end`; returns it and the loop.
+fn run(fall_at: Duration, end: Duration) -> (Truth, ScenarioLoop) {
     let file = rpl_scenario::load(&repo().join("config/scenarios/rpl_course.yaml"), &[])
         .expect("rpl_course scenario");
     let bus = Bus::new();
@@ -68,7 +67,6 @@ fn run(end_on_verdict: bool, fall_at: Duration, end: Duration) -> (Truth, Scenar
         republish: Duration::from_millis(50),
     };
     let mut scenario = ScenarioLoop::new(file.scenario, &topics, &mut sio).expect("scenario loop");
-    scenario.set_end_on_verdict(end_on_verdict);
     let mut tio = bus.io("/sim", true, Duration::from_secs(1)).expect("io");
     let mut truth = Truth {
         odom: tio.publisher(GROUND_TRUTH_TOPIC, Qos::Control).expect("pub"),
@@ -78,42 +76,32 @@ fn run(end_on_verdict: bool, fall_at: Duration, end: Duration) -> (Truth, Scenar
         k: 0,
         statuses: Vec::new(),
     };
-    let ended = {
+    {
         let mut g = Graph::new(bus.clone());
         g.add("sim", tio, Box::new(&mut truth), true);
-        g.add("scenario", sio, Box::new(&mut scenario), end_on_verdict);
-        g.run(None).expect("run")
-    };
-    // What the scenario published in its last step, when the run ended on it.
-    while let Some((s, _)) = truth.status.take() {
-        truth.statuses.push((bus.now(), s));
+        g.add("scenario", sio, Box::new(&mut scenario), false);
+        assert_eq!(g.run(None).expect("run"), GraphEnd::Done("sim".into()));
     }
-    (truth, scenario, ended)
-}
-
-fn fail_statuses(truth: &Truth) -> Vec<&(Duration, TaskStatus)> {
-    truth.statuses.iter().filter(|(_, s)| s.state == TaskStatus::STATE_FAIL).collect()
+    (truth, scenario)
 }
 
 #[test]
-fn a_fall_fails_the_course_at_the_next_check_and_ends_the_loop_there() {
+fn a_fall_fails_the_course_at_the_next_check_with_the_reason() {
     // The fall's first pose is at 2.02 s (poses every 20 ms); the next 5 Hz check is 2.2 s.
-    let (truth, scenario, ended) = run(true, Duration::from_millis(2020), Duration::from_secs(10));
-    assert_eq!(ended, GraphEnd::Done("scenario".into()));
-    let fails = fail_statuses(&truth);
+    let (truth, scenario) = run(Duration::from_millis(2020), Duration::from_secs(4));
+    let fails: Vec<_> =
+        truth.statuses.iter().filter(|(_, s)| s.state == TaskStatus::STATE_FAIL).collect();
     let (at, s) = fails.first().expect("a FAIL status");
     assert_eq!(*at, Duration::from_millis(2200), "judged at the next check");
     assert!(s.reason.starts_with("fell at 2.20 s"), "{}", s.reason);
-    // Poses 0..=110 (to 2.2 s) were sent, and the graph ended there, not at 10 s.
-    assert!(truth.k <= 112, "the run went on after the verdict ({} poses)", truth.k);
-    let run = scenario.course().expect("a course");
-    assert!(matches!(run.verdict(), rpl_scenario::course::Verdict::Fail(_)));
-}
-
-#[test]
-fn without_end_on_verdict_the_loop_goes_on_after_the_verdict() {
-    let (truth, _, ended) = run(false, Duration::from_millis(2020), Duration::from_secs(4));
-    assert_eq!(ended, GraphEnd::Done("sim".into()));
-    assert_eq!(truth.k, 200, "the truth ran to its end");
-    assert!(!fail_statuses(&truth).is_empty());
+    assert_eq!((s.legs_passed, s.phase.as_str()), (0, "done"));
+    let course = scenario.course().expect("a course");
+    assert!(matches!(course.verdict(), rpl_scenario::course::Verdict::Fail(_)));
+    // Standing, not fallen: still running at the end.
+    let (truth, scenario) = run(Duration::MAX, Duration::from_secs(4));
+    assert!(truth.statuses.iter().all(|(_, s)| s.state == TaskStatus::STATE_RUNNING));
+    assert_eq!(
+        scenario.course().map(|c| c.verdict().clone()),
+        Some(rpl_scenario::course::Verdict::Running)
+    );
 }

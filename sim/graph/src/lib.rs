@@ -10,10 +10,13 @@
 //! CDR bytes, as `rpl-record` writes); [`replay`] feeds a recording's inputs of one node back
 //! through the bus to that node alone and collects what it publishes.
 //!
+//! The launcher's judge (`rpl_launch::watch::SupervisorLoop`) ends the run as it ends a
+//! launcher's: a course's final verdict completes it; the bridge going to damping by itself
+//! fails it, wound down to the bridge's damping.
+//!
 //! What it does not do (yet): the operator's devices (a Vision Pro, a gamepad, keys) are not
 //! attached to an in-process teleop node; the profile's recorder node is left out (the tap
-//! records instead); a course verdict does not end the run early; other binaries (the depth
-//! driver) are refused, naming the node.
+//! records instead); other binaries (the depth driver) are refused, naming the node.
 
 use std::{
     collections::{BTreeMap, HashSet},
@@ -31,7 +34,8 @@ use rpl_launch::{
     LaunchError,
     monitor::Observed,
     profile::{NodeCommand, Pace, Profile, Role, RunOptions},
-    watch::MonitorLoop,
+    summary::BridgeSeen,
+    watch::{MonitorLoop, RunEnd, SupervisorLoop},
 };
 use rpl_msgs::rpl_msgs::NodeHealth;
 use rpl_policy::{PolicyFile, node_loop::PolicyLoop};
@@ -164,6 +168,7 @@ enum NodeKind {
     Teleop(TeleopLoop),
     Monitor(MonitorLoop),
     Health(HealthWatch),
+    Supervisor(SupervisorLoop),
 }
 
 /// Keeps every node's last heartbeat (its counters).
@@ -203,6 +208,7 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Teleop(l) => l.step(io),
             NodeKind::Monitor(l) => l.step(io),
             NodeKind::Health(l) => l.step(io),
+            NodeKind::Supervisor(l) => l.step(io),
         }
     }
 
@@ -216,6 +222,7 @@ impl<I: Io> NodeLoop<I> for NodeKind {
             NodeKind::Teleop(l) => l.finish(io),
             NodeKind::Monitor(l) => l.finish(io),
             NodeKind::Health(l) => l.finish(io),
+            NodeKind::Supervisor(l) => l.finish(io),
         }
     }
 }
@@ -287,6 +294,12 @@ pub struct GraphRun {
     pub course: Option<CourseOutcome>,
     /// Every node's last heartbeat (its final counters), by node name (e.g. `/rpl/bridge`).
     pub health: BTreeMap<String, NodeHealth>,
+    /// Why the run failed (the launcher's judge: the bridge went to damping by itself).
+    pub failure: Option<String>,
+    /// The safe state a failed run was wound down to.
+    pub safe_state: Option<String>,
+    /// The bridge as its status showed it (state, reason, transitions).
+    pub bridge: Option<BridgeSeen>,
 }
 
 impl GraphRun {
@@ -400,6 +413,15 @@ impl InProcess {
         };
         let kind = NodeKind::Health(health);
         nodes.push(Node { name: "health".into(), io: Some(hio), kind, ends_run: false });
+        // The launcher's judge: a course's verdict completes the run, the bridge going to
+        // damping by itself fails it (after the wind-down to damping).
+        let mut sio = bus
+            .io("/rpl/launch/supervisor", sim, Duration::from_secs(1))
+            .map_err(|e| InProcessError::Build { node: "supervisor".into(), source: e.into() })?;
+        let sup = SupervisorLoop::new(&mut sio)
+            .map_err(|e| InProcessError::Build { node: "supervisor".into(), source: e.into() })?;
+        let kind = NodeKind::Supervisor(sup);
+        nodes.push(Node { name: "supervisor".into(), io: Some(sio), kind, ends_run: true });
         let trajectory = match &nodes[0].kind {
             NodeKind::Monitor(m) => vec![m.csv_header()],
             _ => Vec::new(),
@@ -485,13 +507,8 @@ impl InProcess {
                 let mut io = bus
                     .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
                     .map_err(|e| build_err(e.into()))?;
-                let mut l =
-                    ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
-                // A course's verdict ends the run, as it ends a launcher's run.
-                let course = l.course().is_some();
-                l.set_end_on_verdict(course);
-                let kind = NodeKind::Scenario(l);
-                return Ok(Node { name, io: Some(io), kind, ends_run: course });
+                let l = ScenarioLoop::new(file.scenario, &topics, &mut io).map_err(build_err)?;
+                (io, NodeKind::Scenario(l))
             }
             "rpl-depth-preprocess" => {
                 let file: DepthFile = args.common.load_config(None).map_err(config_err)?;
@@ -637,6 +654,9 @@ impl InProcess {
             observed: Observed::default(),
             course: None,
             health: BTreeMap::new(),
+            failure: None,
+            safe_state: None,
+            bridge: None,
         };
         for n in &mut self.nodes {
             match &mut n.kind {
@@ -658,6 +678,13 @@ impl InProcess {
                     });
                 }
                 NodeKind::Health(h) => run.health = std::mem::take(&mut h.last),
+                NodeKind::Supervisor(s) => {
+                    if let Some(RunEnd::Failed(why)) = s.end() {
+                        run.failure = Some(why.clone());
+                    }
+                    run.safe_state = s.safe_state().map(str::to_string);
+                    run.bridge = s.bridge().cloned();
+                }
                 NodeKind::Policy(_) | NodeKind::Depth(_) | NodeKind::Teleop(_) => {}
             }
         }

@@ -148,8 +148,33 @@ fn a_course_verdict_ends_the_in_process_run() {
     // at the verdict, before the course's longest 12.2 s.
     assert!(matches!(course.verdict, Verdict::Pass(_)), "{course:?}");
     assert_eq!(course.legs_passed, 2);
-    assert_eq!(run.end, GraphEnd::Done("scenario".into()));
+    assert_eq!(run.end, GraphEnd::Done("supervisor".into()));
     assert!(run.sim_time > 4.0 && run.sim_time < 12.0, "{}", run.sim_time);
     assert!(!run.observed.fell);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_bridge_going_to_damping_fails_the_run_as_the_launcher_judges_it() {
+    // A tilt limit the walking robot exceeds at once: the bridge damps by itself; the run
+    // fails there (naming the bridge's reason), wound down to the bridge damping, and goes no
+    // further than the next step.
+    let mut o = opts("falcon_walk_fwd", 3.0);
+    o.sets.push(("bridge".into(), "bridge.tilt_limit=0.02".into()));
+    let mut g = InProcess::build(&config("launch/falcon_sim.yaml"), &o).expect("graph");
+    let run = g.run(None).expect("run");
+    assert_eq!(run.end, GraphEnd::Done("supervisor".into()));
+    let failure = run.failure.clone().expect("a failure");
+    assert!(failure.starts_with("the bridge went to damping: "), "{failure}");
+    assert!(failure.contains("tilt"), "{failure}");
+    assert!(run.safe_state.as_deref().is_some_and(|s| s.starts_with("bridge damping (")));
+    let bridge = run.bridge.clone().expect("the bridge's status");
+    assert_eq!(bridge.state, "DAMPING");
+    assert!(run.sim_time < 3.0, "{}", run.sim_time);
+    // Without it, the same run goes to the end.
+    let run = InProcess::build(&config("launch/falcon_sim.yaml"), &opts("falcon_walk_fwd", 3.0))
+        .expect("graph")
+        .run(None)
+        .expect("run");
+    assert_eq!((run.end, run.failure), (GraphEnd::Done("sim".into()), None));
 }

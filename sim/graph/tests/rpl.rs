@@ -88,7 +88,7 @@ fn the_teacher_steps_on_the_height_scan_and_the_course_fails_on_its_fall() {
     let c = r.course.clone().expect("a course outcome");
     let Verdict::Fail(reason) = &c.verdict else { panic!("{c:?}") };
     assert!(reason.starts_with("fell at ") && reason.contains("over the surface"), "{reason}");
-    assert_eq!((&r.end, c.legs_passed), (&GraphEnd::Done("scenario".into()), 0));
+    assert_eq!((&r.end, c.legs_passed), (&GraphEnd::Done("supervisor".into()), 0));
     assert!(r.sim_time < 20.0, "{}", r.sim_time);
     assert_eq!((r.sim.timeouts, r.bridge_timeouts), (0, 0));
     // Every step waited for its tick's height scan, and had it.

@@ -13,19 +13,13 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_launch::{
     profile::{NodeCommand, Pace, Profile, Role, RunOptions, Target},
-    summary::{
-        BridgeSeen, Dropped, NodeEnd, Outcome, Summary, TaskSeen, Transition, is_drop_counter,
-    },
+    summary::{Dropped, NodeEnd, Outcome, Summary, TaskSeen, is_drop_counter},
     supervise::{Proc, describe, find_bin, stop_all},
-    watch::MonitorLoop,
+    watch::{DAMPING_CONFIRM, MonitorLoop, SupervisorLoop},
 };
-use rpl_msgs::{
-    rpl_msgs::{BridgeRequest, BridgeStatus, NodeHealth, TaskStatus},
-    std_msgs::Header,
-};
+use rpl_msgs::rpl_msgs::NodeHealth;
 use rpl_runtime::{
-    CommonArgs, Publisher, Qos, RplNode, RuntimeConfig, Subscription, Wake, dds::Network,
-    health::HEALTH_TOPIC,
+    CommonArgs, Qos, RplNode, RuntimeConfig, Subscription, Wake, dds::Network, health::HEALTH_TOPIC,
 };
 
 #[derive(Parser)]
@@ -125,22 +119,8 @@ fn git_revision() -> String {
     }
 }
 
-fn state_name(s: u8) -> &'static str {
-    match s {
-        BridgeStatus::STATE_ZERO_TORQUE => "ZERO_TORQUE",
-        BridgeStatus::STATE_RAMP => "RAMP",
-        BridgeStatus::STATE_HOLD => "HOLD",
-        BridgeStatus::STATE_ACTIVE => "ACTIVE",
-        BridgeStatus::STATE_DAMPING => "DAMPING",
-        _ => "UNKNOWN",
-    }
-}
-
 struct Topics {
-    status: Subscription<BridgeStatus>,
     health: Subscription<NodeHealth>,
-    task: Subscription<TaskStatus>,
-    request: Publisher<BridgeRequest>,
 }
 
 /// Everything the launcher learns while the run goes.
@@ -148,14 +128,12 @@ struct Watch {
     monitor: MonitorLoop,
     csv: std::io::BufWriter<std::fs::File>,
     health: BTreeMap<String, NodeHealth>,
-    bridge: Option<BridgeSeen>,
-    bridge_state: Option<u8>,
+    /// The bridge's status and the task's verdict, and the damping request.
+    sup: SupervisorLoop,
     started: Instant,
     /// When the first LowState arrived (the run proper, after start-up).
     first_state: Option<Instant>,
     csv_error: Option<String>,
-    /// The scenario's task (a course), as last reported.
-    task: Option<TaskStatus>,
 }
 
 impl Watch {
@@ -164,25 +142,9 @@ impl Watch {
         if self.monitor.states() > 0 {
             self.first_state.get_or_insert_with(Instant::now);
         }
-        while let Some((st, _)) = io.status.take() {
-            let b = self.bridge.get_or_insert_with(BridgeSeen::default);
-            if self.bridge_state != Some(st.state) {
-                self.bridge_state = Some(st.state);
-                b.transitions.push(Transition {
-                    wall: self.started.elapsed().as_secs_f64(),
-                    sim_time: self.monitor.monitor().sim_time(),
-                    state: state_name(st.state).into(),
-                    reason: st.reason.clone(),
-                });
-            }
-            b.state = state_name(st.state).into();
-            b.reason = st.reason;
-        }
+        self.sup.drain(self.started.elapsed().as_secs_f64(), self.monitor.monitor().sim_time());
         while let Some((h, _)) = io.health.take() {
             self.health.insert(h.node.clone(), h);
-        }
-        while let Some((t, _)) = io.task.take() {
-            self.task = Some(t);
         }
         for line in self.monitor.take_lines() {
             if self.csv_error.is_none()
@@ -314,17 +276,12 @@ fn run() -> anyhow::Result<ExitCode> {
     let mut node = RplNode::start("/rpl", "launch", &RuntimeConfig::default(), &common)?;
     let m = &profile.monitor;
     let mut monitor = MonitorLoop::new(m.clone(), sim, &mut node)?;
-    let mut io = Topics {
-        status: node.subscription("/rpl/bridge/status", Qos::Latched)?,
-        health: node.subscription(HEALTH_TOPIC, Qos::Monitor)?,
-        task: node.subscription("/rpl/scenario/status", Qos::Latched)?,
-        request: node.publisher("/rpl/bridge/request", Qos::Command)?,
-    };
+    let mut sup = SupervisorLoop::new(&mut node)?;
+    let mut io = Topics { health: node.subscription(HEALTH_TOPIC, Qos::Monitor)? };
     let mut waiter = node.waiter()?;
     monitor.register(&mut waiter)?;
-    waiter.register(&mut io.status)?;
+    sup.register(&mut waiter)?;
     waiter.register(&mut io.health)?;
-    waiter.register(&mut io.task)?;
 
     let csv_path = run_dir.join("trajectory.csv");
     let csv_file = std::fs::File::create(&csv_path)
@@ -335,12 +292,10 @@ fn run() -> anyhow::Result<ExitCode> {
         monitor,
         csv,
         health: BTreeMap::new(),
-        bridge: None,
-        bridge_state: None,
+        sup,
         started: Instant::now(),
         first_state: None,
         csv_error: None,
-        task: None,
     };
     let say = |s: &str| {
         if !args.quiet {
@@ -410,13 +365,8 @@ fn run() -> anyhow::Result<ExitCode> {
                 say(&format!("the robot FELL at {t:.2} s"));
             }
             // A task's verdict ends the run as the sim's end would.
-            if let Some(t) = w.task.as_ref().filter(|t| t.state != TaskStatus::STATE_RUNNING) {
-                say(&format!(
-                    "{} {}: {}",
-                    t.task,
-                    if t.state == TaskStatus::STATE_PASS { "PASS" } else { "FAIL" },
-                    t.reason
-                ));
+            if let Some(line) = w.sup.task_end() {
+                say(&line);
                 completed = true;
                 break;
             }
@@ -432,12 +382,8 @@ fn run() -> anyhow::Result<ExitCode> {
                 failure = Some(f);
                 break;
             }
-            if w.bridge_state == Some(BridgeStatus::STATE_DAMPING) {
-                let reason = w.bridge.as_ref().map_or(String::new(), |b| b.reason.clone());
-                failure = Some(Failure {
-                    reason: format!("the bridge went to damping: {reason}"),
-                    node: None,
-                });
+            if let Some(reason) = w.sup.bridge_failure() {
+                failure = Some(Failure { reason, node: None });
                 break;
             }
             let now = Instant::now();
@@ -465,7 +411,7 @@ fn run() -> anyhow::Result<ExitCode> {
             }
             if !args.quiet && now.duration_since(last_progress) >= Duration::from_secs(2) {
                 last_progress = now;
-                let bridge = w.bridge.as_ref().map_or("?", |b| b.state.as_str());
+                let bridge = w.sup.bridge().map_or("?", |b| b.state.as_str());
                 let wall = w.started.elapsed().as_secs_f64();
                 if sim {
                     let p = w.monitor.monitor().last_pelvis().unwrap_or_default();
@@ -502,25 +448,16 @@ fn run() -> anyhow::Result<ExitCode> {
         let bridge_alive =
             bridge.is_some_and(|b| procs.get_mut(b).is_some_and(|p| p.poll().is_none()));
         if bridge_alive {
-            let req = BridgeRequest {
-                header: Header::new(node.clock().now(), ""),
-                request: BridgeRequest::REQUEST_DAMP,
-                reason: format!("rpl-launch: {why}"),
-            };
-            if let Err(e) = io.request.publish(req) {
+            if let Err(e) = w.sup.request_damping(&mut node, &why) {
                 notes.push(format!("damping request not sent: {e}"));
             }
             // Not node.wait: after Ctrl-C it returns at once.
-            let deadline = Instant::now() + Duration::from_secs(3);
-            while w.bridge_state != Some(BridgeStatus::STATE_DAMPING) && Instant::now() < deadline {
+            let deadline = Instant::now() + DAMPING_CONFIRM;
+            while !w.sup.damping_confirmed() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(20));
                 w.drain(&mut io);
             }
-            safe_state = Some(if w.bridge_state == Some(BridgeStatus::STATE_DAMPING) {
-                format!("bridge damping ({})", w.bridge.as_ref().map_or("", |b| b.reason.as_str()))
-            } else {
-                "the bridge did not confirm damping within 3 s".to_string()
-            });
+            safe_state = Some(w.sup.damping_state());
         } else if sim {
             safe_state = Some("sim stopped".into());
         } else {
@@ -603,10 +540,8 @@ fn run() -> anyhow::Result<ExitCode> {
     if sim && !completed && failure.is_none() && !interrupted {
         notes.push("the run ended without the sim finishing".into());
     }
-    let task = w
-        .task
-        .as_ref()
-        .map(|t| TaskSeen::from_status(t, failure.as_ref().map(|f| f.reason.as_str())));
+    let task =
+        w.sup.task().map(|t| TaskSeen::from_status(t, failure.as_ref().map(|f| f.reason.as_str())));
     let summary = Summary {
         task,
         outcome,
@@ -623,7 +558,7 @@ fn run() -> anyhow::Result<ExitCode> {
         real_time_factor: observed.sim_time / running.max(1e-9),
         observed,
         dropped,
-        bridge: w.bridge.clone(),
+        bridge: w.sup.bridge().cloned(),
         recording: recording(&run_dir),
         nodes,
         notes,

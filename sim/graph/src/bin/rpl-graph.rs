@@ -1,7 +1,8 @@
 //! `rpl-graph`: runs a launch profile's whole graph in one process on the in-memory bus (see the
 //! crate docs), writes `trajectory.csv` and `summary.json` into `--out` and every sample to the
 //! MCAP file `--record` if given, and prints a summary: sim time, wall time, real-time factor,
-//! motion, fall, a course's verdict. Exit status: 0, 3 a fall, 4 a course not passed, 2 an error.
+//! motion, fall, a course's verdict. Exit status: 0, 1 the run failed (the bridge damped),
+//! 3 a fall, 4 a course not passed, 2 an error.
 
 use std::{path::PathBuf, process::ExitCode, time::Duration};
 
@@ -40,7 +41,7 @@ struct Args {
     log: String,
 }
 
-/// Exit status as `rpl-launch`'s: 3 a fall, 4 a course not passed, 2 an error.
+/// Exit status as `rpl-launch`'s: 1 a failed run, 3 a fall, 4 a course not passed, 2 an error.
 fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
@@ -87,6 +88,9 @@ fn run() -> anyhow::Result<ExitCode> {
         "sim_lockstep_timeouts": run.sim.timeouts,
         "bridge_lockstep_timeouts": run.bridge_timeouts,
         "observed": o,
+        "failure": run.failure,
+        "safe_state": run.safe_state,
+        "bridge": run.bridge,
         "course": run.course.as_ref().map(|c| serde_json::json!({
             "verdict": verdict(&c.verdict),
             "phase": c.phase,
@@ -128,7 +132,12 @@ fn run() -> anyhow::Result<ExitCode> {
             c.legs_passed
         );
     }
-    Ok(if o.fell_t.is_some() {
+    if let Some(f) = &run.failure {
+        println!("run failed: {f}; safe state: {}", run.safe_state.as_deref().unwrap_or("none"));
+    }
+    Ok(if run.failure.is_some() {
+        ExitCode::from(1)
+    } else if o.fell_t.is_some() {
         ExitCode::from(3)
     } else if run.course.as_ref().is_some_and(|c| !matches!(c.verdict, Verdict::Pass(_))) {
         ExitCode::from(4)
