@@ -1,0 +1,196 @@
+//! `rpl-eval`: runs a sweep (see the crate docs) and writes `results.jsonl` (one row per
+//! episode, streamed; a rerun skips the episodes already there), the episodes' scenario files
+//! and `report.md` into `--out`. Episodes run in worker processes (`rpl-eval worker`: episodes
+//! as JSON lines on stdin, rows on stdout), as many as cores by default; `--workers 1` runs them
+//! in this process.
+
+use std::{
+    collections::VecDeque,
+    io::{BufRead, BufReader, Write},
+    path::{Path, PathBuf},
+    process::{Command, Stdio},
+    sync::{Arc, Mutex, mpsc},
+    time::Instant,
+};
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use rpl_eval::{Episode, Results, Row, Sweep, report, run_episode};
+
+#[derive(Parser)]
+#[command(name = "rpl-eval", version, about = "sim-to-sim evaluation sweeps")]
+struct Args {
+    #[command(subcommand)]
+    worker: Option<Worker>,
+    /// Sweep file (YAML, `sweep:`), or a name in config/eval.
+    #[arg(long)]
+    sweep: Option<String>,
+    /// Output folder: results.jsonl, scenarios/, report.md.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Worker processes (default: the cores).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Override a sweep key, e.g. `--set sweep.seeds=2` (repeatable).
+    #[arg(long = "set")]
+    sets: Vec<String>,
+}
+
+#[derive(Subcommand)]
+enum Worker {
+    /// Runs the episodes read from stdin (JSON lines), printing a row for each.
+    Worker {
+        /// The output folder (the scenario files go into its `scenarios/`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Git revision to record.
+        #[arg(long)]
+        revision: String,
+    },
+}
+
+fn revision() -> String {
+    let root = std::env::var_os("RPL_ROOT").map(PathBuf::from);
+    let mut cmd = Command::new("git");
+    if let Some(r) = &root {
+        cmd.arg("-C").arg(r);
+    }
+    cmd.args(["rev-parse", "--short=12", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or("unknown".into(), |o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+}
+
+fn worker(out: &Path, revision: &str) -> anyhow::Result<()> {
+    let stdout = std::io::stdout();
+    for line in std::io::stdin().lock().lines() {
+        let ep: Episode = serde_json::from_str(&line?).context("an episode on stdin")?;
+        let row = run_episode(&ep, out, revision)?;
+        let mut o = stdout.lock();
+        writeln!(o, "{}", serde_json::to_string(&row)?)?;
+        o.flush()?;
+    }
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    rpl_runtime::logging::init(rpl_runtime::logging::LogFormat::Text, Some("warn"));
+    if let Some(Worker::Worker { out, revision }) = &args.worker {
+        return worker(out, revision);
+    }
+    let (Some(sweep), Some(out)) = (&args.sweep, &args.out) else {
+        bail!("--sweep and --out are required");
+    };
+    let path = rpl_launch::profile::resolve(sweep, "eval")?;
+    let sweep = Sweep::load(&path, &args.sets)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut results = Results::open(&out.join("results.jsonl"))?;
+    let all = sweep.episodes();
+    let todo: VecDeque<Episode> =
+        all.iter().filter(|e| !results.is_done(&e.id())).cloned().collect();
+    let revision = revision();
+    let workers = args
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, todo.len().max(1));
+    eprintln!(
+        "rpl-eval: {}: {} episodes, {} done, {} to run on {workers} worker(s)",
+        sweep.name,
+        all.len(),
+        all.len() - todo.len(),
+        todo.len()
+    );
+    let started = Instant::now();
+    let total = todo.len();
+    let (tx, rx) = mpsc::channel::<anyhow::Result<Row>>();
+    let queue = Arc::new(Mutex::new(todo));
+    let mut handles = Vec::new();
+    if workers == 1 {
+        let (q, tx, dir, rev) = (queue.clone(), tx.clone(), out.clone(), revision.clone());
+        handles.push(std::thread::spawn(move || {
+            while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
+                let r = run_episode(&ep, &dir, &rev).map_err(anyhow::Error::from);
+                if tx.send(r).is_err() {
+                    break;
+                }
+            }
+        }));
+    } else {
+        let exe = std::env::current_exe()?;
+        for _ in 0..workers {
+            let mut child = Command::new(&exe)
+                .arg("worker")
+                .arg("--out")
+                .arg(out)
+                .arg("--revision")
+                .arg(&revision)
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .spawn()
+                .context("starting a worker")?;
+            let (q, tx) = (queue.clone(), tx.clone());
+            handles.push(std::thread::spawn(move || {
+                let (Some(mut stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take())
+                else {
+                    return;
+                };
+                let mut lines = BufReader::new(stdout).lines();
+                while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
+                    let sent = serde_json::to_string(&ep)
+                        .map_err(anyhow::Error::from)
+                        .and_then(|j| writeln!(stdin, "{j}").map_err(anyhow::Error::from));
+                    let r = sent.and_then(|()| match lines.next() {
+                        Some(Ok(l)) => serde_json::from_str::<Row>(&l).map_err(anyhow::Error::from),
+                        Some(Err(e)) => Err(e.into()),
+                        None => Err(anyhow::anyhow!("episode {}: the worker exited", ep.id())),
+                    });
+                    let failed = r.is_err();
+                    if tx.send(r).is_err() || failed {
+                        break;
+                    }
+                }
+                drop(stdin);
+                let _ = child.wait();
+            }));
+        }
+    }
+    drop(tx);
+    let (mut done, mut ok) = (0usize, 0usize);
+    let mut first_error = None;
+    for r in rx {
+        match r {
+            Ok(row) => {
+                done += 1;
+                ok += usize::from(row.success);
+                let e = &row.episode;
+                let eta = started.elapsed().as_secs_f64() / done as f64 * (total - done) as f64;
+                eprintln!(
+                    "[{done}/{total}] {} {} level {} seed {} {:?}: {} ({}) | success {ok}/{done}, ETA {eta:.0} s",
+                    e.profile, e.family, e.level, e.seed, e.direction, row.verdict, row.reason
+                );
+                results.push(row)?;
+            }
+            Err(e) => {
+                eprintln!("rpl-eval: {e:#}");
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    for h in handles {
+        let _ = h.join();
+    }
+    let md = report(&sweep.name, results.rows());
+    std::fs::write(out.join("report.md"), &md)?;
+    print!("{md}");
+    eprintln!(
+        "rpl-eval: {done} episodes in {:.1} s wall; results in {}",
+        started.elapsed().as_secs_f64(),
+        out.join("results.jsonl").display()
+    );
+    match first_error {
+        Some(e) => Err(e.context("some episodes did not run (a rerun retries them)")),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,534 @@
+//! `rpl-eval`: sim-to-sim evaluation of a policy profile over seeded episodes. An [`Episode`]
+//! is a launch profile on one terrain (family, level, seed) walked in one direction by the
+//! course check of `rpl-scenario` (constant speed with the released code's heading hold, PASS
+//! once the pelvis got `goal` m from the start within the time limit, FAIL on a fall: pelvis
+//! less than 0.45 m over the surface under it). A [`Sweep`] (YAML) is the cross product of
+//! profiles, families, levels, seeds and directions. Each episode runs the real graph in one
+//! process (`rpl-graph`'s `InProcess`, no DDS) and gives one [`Row`]: the exact inputs (the
+//! episode, its scenario file, the git revision), the verdict and its reason, the fall, the
+//! distance. Rows stream to a JSON-lines file as episodes finish; a rerun skips the episodes
+//! already there ([`Results`]). [`report`] makes the success table per family × level with
+//! 95 % Wilson intervals.
+//!
+//! What it does not do (yet): domain randomization and payloads, the RPL course's
+//! forward/backward table, Ray, plots.
+
+use std::{
+    collections::{BTreeMap, BTreeSet},
+    fmt::Write as _,
+    fs::{File, OpenOptions},
+    io::{BufRead, BufReader, Write},
+    path::{Path, PathBuf},
+};
+
+use rpl_graph::{GraphOptions, InProcess};
+use rpl_runtime::config::{KeyError, Validate};
+use serde::{Deserialize, Serialize};
+
+/// Why an evaluation could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The sweep file.
+    #[error(transparent)]
+    Config(#[from] rpl_runtime::config::ConfigError),
+    /// A profile name that is neither a file nor in config/launch.
+    #[error("profile {0}: {1}")]
+    Profile(String, String),
+    /// Building or running an episode's graph.
+    #[error("episode {id}: {source}")]
+    Graph {
+        /// The episode.
+        id: String,
+        /// What went wrong.
+        source: rpl_graph::InProcessError,
+    },
+    /// The results file.
+    #[error("{path}: {message}")]
+    Results {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Which way an episode walks from the start (facing +x either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    /// Toward +x.
+    Forward,
+    /// Toward -x, walking backward.
+    Backward,
+}
+
+impl Direction {
+    fn name(self) -> &'static str {
+        match self {
+            Direction::Forward => "forward",
+            Direction::Backward => "backward",
+        }
+    }
+}
+
+/// One episode: everything that decides its outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Episode {
+    /// Launch profile (a name in config/launch or a file).
+    pub profile: String,
+    /// Terrain family (`rpl_terrain::Family`, snake case).
+    pub family: String,
+    /// Difficulty in [0, 1].
+    pub level: f64,
+    /// Terrain seed.
+    pub seed: u64,
+    /// Which way.
+    pub direction: Direction,
+    /// Distance from the start the pelvis must reach (m).
+    pub goal: f64,
+    /// Walking speed (m/s).
+    pub speed: f64,
+    /// Seconds of walking allowed (after 1 s of stance).
+    pub time_limit: f64,
+}
+
+impl Episode {
+    /// A stable id: a hash of the episode's fields (the same episode always has the same id).
+    pub fn id(&self) -> String {
+        let json = serde_json::to_string(self).unwrap_or_default();
+        // FNV-1a, 64 bit: stable across runs and platforms.
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in json.bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+
+    /// The terrain as `sim.terrain` takes it.
+    pub fn terrain(&self) -> String {
+        format!("{{family: {}, level: {}, seed: {}}}", self.family, self.level, self.seed)
+    }
+
+    /// The course scenario that walks this episode (an `rpl-scenario` file).
+    pub fn scenario_yaml(&self) -> String {
+        let sign = if self.direction == Direction::Forward { 1.0 } else { -1.0 };
+        format!(
+            "# rpl-eval episode {id}\n\
+             scenario:\n  name: eval_{family}_{level}_{seed}_{dir}\n  period: 0.02\n  course:\n    \
+             terrain: {terrain}\n    speed: {speed}\n    start_delay: 1.0\n    pause: 0.0\n    \
+             check_period: 0.2\n    fall_height: 0.45\n    heading: {{line_y: 0.0}}\n    legs:\n      \
+             - {{direction: {dir}, stop_x: {stop}, success_x: {goal}, time_limit: {limit}}}\n",
+            id = self.id(),
+            family = self.family,
+            level = self.level,
+            seed = self.seed,
+            dir = self.direction.name(),
+            terrain = self.terrain(),
+            speed = self.speed,
+            stop = sign * (self.goal + 0.1),
+            goal = sign * self.goal,
+            limit = self.time_limit,
+        )
+    }
+}
+
+/// Levels: a list, or `{from, to, steps}` (inclusive, evenly spaced).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum Levels {
+    /// These levels.
+    List(Vec<f64>),
+    /// `steps` levels from `from` to `to`.
+    Range {
+        /// First level.
+        from: f64,
+        /// Last level.
+        to: f64,
+        /// How many (at least 1; 1 gives `from`).
+        steps: usize,
+    },
+}
+
+impl Levels {
+    /// The levels, in order.
+    pub fn values(&self) -> Vec<f64> {
+        match self {
+            Levels::List(v) => v.clone(),
+            Levels::Range { from, to, steps } => (0..*steps)
+                .map(|i| {
+                    if *steps < 2 {
+                        *from
+                    } else {
+                        // Rounded to 1e-9 so that 0.1 steps read as written.
+                        let v = from + (to - from) * i as f64 / (*steps - 1) as f64;
+                        (v * 1e9).round() / 1e9
+                    }
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A sweep: the cross product of its lists.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sweep {
+    /// Name (the report's title).
+    pub name: String,
+    /// Launch profiles.
+    pub profiles: Vec<String>,
+    /// Terrain families.
+    pub families: Vec<String>,
+    /// Levels.
+    pub levels: Levels,
+    /// Seeds 0..seeds.
+    pub seeds: u64,
+    /// Directions (default forward).
+    #[serde(default = "d_directions")]
+    pub directions: Vec<Direction>,
+    /// Distance to reach (m).
+    #[serde(default = "d_goal")]
+    pub goal: f64,
+    /// Walking speed (m/s).
+    #[serde(default = "d_speed")]
+    pub speed: f64,
+    /// Seconds of walking allowed.
+    #[serde(default = "d_time_limit")]
+    pub time_limit: f64,
+}
+
+fn d_directions() -> Vec<Direction> {
+    vec![Direction::Forward]
+}
+fn d_goal() -> f64 {
+    3.0
+}
+fn d_speed() -> f64 {
+    0.5
+}
+fn d_time_limit() -> f64 {
+    12.0
+}
+
+/// The sweep file: `sweep:` at the top.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// The sweep.
+    pub sweep: Sweep,
+}
+
+impl Validate for SweepFile {
+    fn validate(&self) -> Result<(), KeyError> {
+        let s = &self.sweep;
+        for (key, empty) in [
+            ("sweep.profiles", s.profiles.is_empty()),
+            ("sweep.families", s.families.is_empty()),
+            ("sweep.levels", s.levels.values().is_empty()),
+            ("sweep.directions", s.directions.is_empty()),
+            ("sweep.seeds", s.seeds == 0),
+        ] {
+            if empty {
+                return Err(KeyError::new(key, "must not be empty (or 0)"));
+            }
+        }
+        for f in &s.families {
+            let yaml = format!("{{family: {f}}}");
+            if serde_yaml_ng::from_str::<rpl_terrain::TerrainSpec>(&yaml).is_err() {
+                return Err(KeyError::new("sweep.families", format!("unknown family `{f}`")));
+            }
+            if f == "rpl_course" || f == "course" {
+                return Err(KeyError::new(
+                    "sweep.families",
+                    format!("`{f}` has its own legs: run its course profile (not yet in sweeps)"),
+                ));
+            }
+        }
+        if s.levels.values().iter().any(|l| !(0.0..=1.0).contains(l)) {
+            return Err(KeyError::new("sweep.levels", "each must be in [0, 1]"));
+        }
+        for (key, v) in
+            [("sweep.goal", s.goal), ("sweep.speed", s.speed), ("sweep.time_limit", s.time_limit)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(KeyError::new(key, "must be > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Sweep {
+    /// Loads and checks a sweep file.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Sweep, EvalError> {
+        Ok(rpl_runtime::config::load::<SweepFile>(path, overrides)?.sweep)
+    }
+
+    /// Every episode, in a fixed order (profile, family, level, direction, seed).
+    pub fn episodes(&self) -> Vec<Episode> {
+        let mut out = Vec::new();
+        for profile in &self.profiles {
+            for family in &self.families {
+                for level in self.levels.values() {
+                    for &direction in &self.directions {
+                        for seed in 0..self.seeds {
+                            out.push(Episode {
+                                profile: profile.clone(),
+                                family: family.clone(),
+                                level,
+                                seed,
+                                direction,
+                                goal: self.goal,
+                                speed: self.speed,
+                                time_limit: self.time_limit,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// One episode's result. Equal inputs give equal rows (no wall time in it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// [`Episode::id`].
+    pub id: String,
+    /// The episode.
+    pub episode: Episode,
+    /// The scenario file it ran, relative to the output folder (re-run the episode alone with
+    /// `rpl-graph --profile P --scenario F --set 'sim:sim.terrain=...'`).
+    pub scenario: PathBuf,
+    /// Git revision of the stack.
+    pub revision: String,
+    /// Goal reached in time, no fall, the run not failed.
+    pub success: bool,
+    /// `PASS`, `FAIL`, or `NONE` (the run ended before a verdict).
+    pub verdict: String,
+    /// The course check's reason, or the run's failure.
+    pub reason: String,
+    /// The monitor saw a fall (pelvis low or tilted).
+    pub fell: bool,
+    /// When (s of sim time).
+    pub fell_t: Option<f64>,
+    /// The run failed (the bridge damped by itself), with the reason.
+    pub failure: Option<String>,
+    /// How far along x the pelvis got, in the episode's direction (m).
+    pub progress: f64,
+    /// Pelvis path length (m).
+    pub dist: f64,
+    /// Sim time the run lasted (s).
+    pub sim_time: f64,
+}
+
+/// Runs one episode in-process; its scenario file goes into `out/scenarios/`.
+pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, EvalError> {
+    let id = ep.id();
+    let rel = PathBuf::from("scenarios").join(format!("{id}.yaml"));
+    let scenario = out.join(&rel);
+    let results = |message: String| EvalError::Results { path: scenario.clone(), message };
+    std::fs::create_dir_all(out.join("scenarios")).map_err(|e| results(e.to_string()))?;
+    std::fs::write(&scenario, ep.scenario_yaml()).map_err(|e| results(e.to_string()))?;
+    let profile = rpl_launch::profile::resolve(&ep.profile, "launch")
+        .map_err(|e| EvalError::Profile(ep.profile.clone(), e.to_string()))?;
+    let opts = GraphOptions {
+        scenario: Some(scenario.clone()),
+        sets: vec![("sim".into(), format!("sim.terrain={}", ep.terrain()))],
+        ..GraphOptions::default()
+    };
+    let graph_err = |source| EvalError::Graph { id: id.clone(), source };
+    let mut g = InProcess::build(&profile, &opts).map_err(graph_err)?;
+    let run = g.run(None).map_err(graph_err)?;
+    let (verdict, reason, passed, x) = match &run.course {
+        Some(c) => match &c.verdict {
+            rpl_scenario::course::Verdict::Pass(r) => ("PASS", r.clone(), true, c.progress),
+            rpl_scenario::course::Verdict::Fail(r) => ("FAIL", r.clone(), false, c.progress),
+            rpl_scenario::course::Verdict::Running => {
+                ("NONE", "no verdict by the end of the run".into(), false, c.progress)
+            }
+        },
+        None => ("NONE", "no course".into(), false, 0.0),
+    };
+    let reason = run.failure.clone().map_or(reason, |f| format!("run failed: {f}"));
+    let sign = if ep.direction == Direction::Forward { 1.0 } else { -1.0 };
+    let o = &run.observed;
+    Ok(Row {
+        id,
+        episode: ep.clone(),
+        scenario: rel,
+        revision: revision.to_string(),
+        success: passed && run.failure.is_none() && !o.fell,
+        verdict: verdict.into(),
+        reason,
+        fell: o.fell,
+        fell_t: o.fell_t,
+        failure: run.failure.clone(),
+        progress: sign * x,
+        dist: o.motion.dist,
+        sim_time: run.sim_time,
+    })
+}
+
+/// A JSON-lines results file: one [`Row`] per line, appended and flushed as episodes finish.
+pub struct Results {
+    path: PathBuf,
+    file: File,
+    done: BTreeSet<String>,
+    rows: Vec<Row>,
+}
+
+impl Results {
+    /// Opens (or creates) `path`; the rows already there are kept and their episodes count as
+    /// done. A last line cut off by a kill is dropped (and the file truncated to the whole
+    /// lines) so the rerun redoes that episode.
+    pub fn open(path: &Path) -> Result<Results, EvalError> {
+        let err = |message: String| EvalError::Results { path: path.to_path_buf(), message };
+        let mut rows = Vec::new();
+        let mut whole = 0u64;
+        if path.exists() {
+            let f = File::open(path).map_err(|e| err(e.to_string()))?;
+            let mut r = BufReader::new(f);
+            let mut line = String::new();
+            let mut n = 0;
+            loop {
+                line.clear();
+                let got = r.read_line(&mut line).map_err(|e| err(e.to_string()))?;
+                if got == 0 || !line.ends_with('\n') {
+                    break;
+                }
+                n += 1;
+                let row: Row = serde_json::from_str(&line)
+                    .map_err(|e| err(format!("line {n}: not a result row: {e}")))?;
+                rows.push(row);
+                whole += got as u64;
+            }
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| err(e.to_string()))?;
+        file.set_len(whole).map_err(|e| err(e.to_string()))?;
+        let done = rows.iter().map(|r| r.id.clone()).collect();
+        Ok(Results { path: path.to_path_buf(), file, done, rows })
+    }
+
+    /// Whether episode `id` has a row.
+    pub fn is_done(&self, id: &str) -> bool {
+        self.done.contains(id)
+    }
+
+    /// Appends `row` (one line, flushed).
+    pub fn push(&mut self, row: Row) -> Result<(), EvalError> {
+        let err = |message: String| EvalError::Results { path: self.path.clone(), message };
+        let mut line = serde_json::to_string(&row).map_err(|e| err(e.to_string()))?;
+        line.push('\n');
+        self.file.write_all(line.as_bytes()).map_err(|e| err(e.to_string()))?;
+        self.file.flush().map_err(|e| err(e.to_string()))?;
+        self.done.insert(row.id.clone());
+        self.rows.push(row);
+        Ok(())
+    }
+
+    /// Every row, in the order they finished.
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+}
+
+/// The 95 % Wilson score interval of `k` successes in `n` trials (0..1); (0, 1) for n = 0.
+pub fn wilson(k: u64, n: u64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let d = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / d;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The success table in Markdown: per profile and direction, a row per family and a column per
+/// level: `rate % [lo, hi] (k/n)` with the 95 % Wilson interval.
+pub fn report(title: &str, rows: &[Row]) -> String {
+    /// (successes, episodes) by level (in millionths).
+    type ByLevel = BTreeMap<u64, (u64, u64)>;
+    let mut groups: BTreeMap<(String, Direction), BTreeMap<String, ByLevel>> = BTreeMap::new();
+    let mut levels: BTreeSet<u64> = BTreeSet::new();
+    for r in rows {
+        let e = &r.episode;
+        let lk = (e.level * 1e6).round() as u64;
+        levels.insert(lk);
+        let c = groups
+            .entry((e.profile.clone(), e.direction))
+            .or_default()
+            .entry(e.family.clone())
+            .or_default()
+            .entry(lk)
+            .or_default();
+        c.0 += u64::from(r.success);
+        c.1 += 1;
+    }
+    let mut s = format!("# {title}\n\n");
+    for ((profile, dir), fams) in &groups {
+        let _ = writeln!(s, "## {profile}, {}\n", dir.name());
+        let _ = write!(s, "| family |");
+        for l in &levels {
+            let _ = write!(s, " level {} |", *l as f64 / 1e6);
+        }
+        let _ = write!(s, "\n|---|");
+        for _ in &levels {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for (fam, by_level) in fams {
+            let _ = write!(s, "| {fam} |");
+            for l in &levels {
+                match by_level.get(l) {
+                    Some(&(k, n)) => {
+                        let (lo, hi) = wilson(k, n);
+                        let _ = write!(
+                            s,
+                            " {:.0} % [{:.0}, {:.0}] ({k}/{n}) |",
+                            100.0 * k as f64 / n as f64,
+                            100.0 * lo,
+                            100.0 * hi
+                        );
+                    }
+                    None => s.push_str(" - |"),
+                }
+            }
+            s.push('\n');
+        }
+        s.push('\n');
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_the_textbook_values() {
+        // 8 of 10: [0.490, 0.943] (Wilson 1927; e.g. Newcombe 1998, table I).
+        let (lo, hi) = wilson(8, 10);
+        assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
+        let (lo, hi) = wilson(0, 10);
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn a_range_of_levels_is_inclusive_and_reads_as_written() {
+        let l = Levels::Range { from: 0.0, to: 1.0, steps: 11 };
+        assert_eq!(l.values()[3], 0.3);
+        assert_eq!(l.values().len(), 11);
+        assert_eq!(Levels::Range { from: 0.5, to: 1.0, steps: 1 }.values(), vec![0.5]);
+    }
+}

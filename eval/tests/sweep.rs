@@ -1,0 +1,173 @@
+//! Sweeps end to end in-process: FALCON (blind) walks the flat level of slope_up to its goal
+//! and does not climb the steepest; the same episodes twice give identical rows; a results
+//! file cut mid-line by a kill keeps its whole rows and the rerun redoes only the rest; a bad
+//! sweep names its key.
+
+use std::path::{Path, PathBuf};
+
+use rpl_eval::{Direction, Episode, Results, Sweep, report, run_episode};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rpl-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn sweep_file(dir: &Path, body: &str) -> PathBuf {
+    let p = dir.join("sweep.yaml");
+    std::fs::write(&p, format!("sweep:\n{body}")).expect("sweep");
+    p
+}
+
+const SMALL: &str = "  name: test
+  profiles: [falcon_sim]
+  families: [slope_up]
+  levels: [0.0, 1.0]
+  seeds: 1
+  goal: 1.0
+  time_limit: 4.0
+";
+
+fn profile() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config/launch/falcon_sim.yaml")
+        .display()
+        .to_string()
+}
+
+#[test]
+fn the_same_episodes_give_the_same_rows_and_the_verdicts_follow_the_terrain() {
+    let dir = tmp("twice");
+    let mut sweep = Sweep::load(&sweep_file(&dir, SMALL), &[]).expect("sweep");
+    sweep.profiles = vec![profile()];
+    let eps = sweep.episodes();
+    assert_eq!(eps.len(), 2);
+    let run = || -> Vec<_> {
+        eps.iter().map(|e| run_episode(e, &dir, "test").expect("episode")).collect()
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b, "same inputs, same rows");
+    // Level 0 is flat: the goal, 1 m ahead, is reached; a 37 deg slope is not climbed.
+    let (flat, steep) = (&a[0], &a[1]);
+    assert!(flat.success && flat.verdict == "PASS", "{flat:?}");
+    assert!(flat.progress >= 1.0 && !flat.fell, "{flat:?}");
+    assert!(!steep.success && steep.verdict != "PASS", "{steep:?}");
+    // The report counts them per level.
+    let md = report("test", &a);
+    assert!(md.contains("| slope_up | 100 % [21, 100] (1/1) | 0 % [0, 79] (0/1) |"), "{md}");
+    // Each row names the scenario file it ran, which the episode's id names.
+    assert_eq!(flat.scenario, Path::new("scenarios").join(format!("{}.yaml", flat.id)));
+    assert!(dir.join(&flat.scenario).is_file());
+}
+
+#[test]
+fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest() {
+    let dir = tmp("resume");
+    let ep = |seed| Episode {
+        profile: "falcon_sim".into(),
+        family: "flat".into(),
+        level: 0.0,
+        seed,
+        direction: Direction::Forward,
+        goal: 1.0,
+        speed: 0.5,
+        time_limit: 4.0,
+    };
+    let row = |seed| rpl_eval::Row {
+        id: ep(seed).id(),
+        episode: ep(seed),
+        scenario: dir.join("x.yaml"),
+        revision: "test".into(),
+        success: true,
+        verdict: "PASS".into(),
+        reason: String::new(),
+        fell: false,
+        fell_t: None,
+        failure: None,
+        progress: 1.0,
+        dist: 1.0,
+        sim_time: 5.0,
+    };
+    let path = dir.join("results.jsonl");
+    {
+        let mut r = Results::open(&path).expect("open");
+        r.push(row(0)).expect("push");
+        r.push(row(1)).expect("push");
+    }
+    // A kill while writing the third row.
+    let mut text = std::fs::read_to_string(&path).expect("read");
+    let third = serde_json::to_string(&row(2)).expect("json");
+    text.push_str(&third[..third.len() / 2]);
+    std::fs::write(&path, &text).expect("write");
+    let mut r = Results::open(&path).expect("reopen");
+    assert!(r.is_done(&ep(0).id()) && r.is_done(&ep(1).id()) && !r.is_done(&ep(2).id()));
+    assert_eq!(r.rows().len(), 2);
+    r.push(row(2)).expect("push");
+    drop(r);
+    let r = Results::open(&path).expect("reopen");
+    assert_eq!(r.rows(), &[row(0), row(1), row(2)], "the cut line is gone, the new one whole");
+    // Different seeds are different episodes.
+    assert_ne!(ep(0).id(), ep(1).id());
+}
+
+#[test]
+fn a_bad_sweep_names_the_key() {
+    let dir = tmp("bad");
+    let bad = SMALL.replace("[slope_up]", "[slope_sideways]");
+    let e = Sweep::load(&sweep_file(&dir, &bad), &[]).expect_err("unknown family").to_string();
+    assert!(e.contains("sweep.families") && e.contains("slope_sideways"), "{e}");
+    let e = Sweep::load(&sweep_file(&dir, SMALL), &["sweep.seeds=0".into()])
+        .expect_err("no seeds")
+        .to_string();
+    assert!(e.contains("sweep.seeds"), "{e}");
+    let e = Sweep::load(&sweep_file(&dir, &format!("{SMALL}  payload: 3.0\n")), &[])
+        .expect_err("unknown key")
+        .to_string();
+    assert!(e.contains("payload"), "{e}");
+}
+
+#[test]
+fn the_binary_on_two_workers_gives_the_in_process_rows_and_a_rerun_only_does_what_is_missing() {
+    let dir = tmp("bin");
+    let small = SMALL.replace("[falcon_sim]", &format!("[{}]", profile()));
+    let sweep = sweep_file(&dir, &small);
+    let out = dir.join("out");
+    let run = |workers: &str| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rpl-eval"))
+            .args(["--sweep", &sweep.display().to_string(), "--out", &out.display().to_string()])
+            .args(["--workers", workers])
+            .output()
+            .expect("rpl-eval");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    run("2");
+    let path = out.join("results.jsonl");
+    let full = std::fs::read_to_string(&path).expect("results");
+    let mut lines: Vec<&str> = full.lines().collect();
+    lines.sort();
+    assert_eq!(lines.len(), 2);
+    // The rows of the worker processes are the rows of this process.
+    let mut here: Vec<String> = Sweep::load(&sweep, &[])
+        .expect("sweep")
+        .episodes()
+        .iter()
+        .map(|e| {
+            let mut r = run_episode(e, &out, "x").expect("episode");
+            r.revision = serde_json::from_str::<rpl_eval::Row>(lines[0]).expect("row").revision;
+            serde_json::to_string(&r).expect("json")
+        })
+        .collect();
+    here.sort();
+    assert_eq!(lines, here);
+    // A sweep killed after its first episode: the rerun runs only the second.
+    let first = full.lines().next().expect("a row");
+    std::fs::write(&path, format!("{first}\n")).expect("cut");
+    let log = run("2");
+    assert!(log.contains("2 episodes, 1 done, 1 to run"), "{log}");
+    let mut again: Vec<String> =
+        std::fs::read_to_string(&path).expect("results").lines().map(str::to_string).collect();
+    again.sort();
+    assert_eq!(again, here);
+}
