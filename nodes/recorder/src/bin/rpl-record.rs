@@ -1,7 +1,11 @@
 //! `rpl-record`: records the configured topics to an MCAP file until stopped (SIGINT/SIGTERM),
 //! then finishes the file (summary and index). See the crate docs.
 
-use std::{collections::BTreeMap, sync::atomic::Ordering, time::Duration};
+use std::{
+    collections::BTreeMap,
+    sync::atomic::Ordering,
+    time::{Duration, Instant},
+};
 
 use anyhow::{Context, bail};
 use clap::Parser;
@@ -163,12 +167,12 @@ fn main() -> anyhow::Result<()> {
             ("malformed", taps.iter().map(|t| t.1.malformed()).sum()),
         ]
     };
-    let mut last_discovery: Option<std::time::Instant> = None;
+    let mut last_discovery: Option<Instant> = None;
     let mut unknown = std::collections::BTreeSet::new();
     loop {
         if cfg.discover && last_discovery.is_none_or(|t| t.elapsed() >= Duration::from_millis(100))
         {
-            last_discovery = Some(std::time::Instant::now());
+            last_discovery = Some(Instant::now());
             for (topic, type_name) in rpl_runtime::dds::discovered_publications(node.context()) {
                 if taps.iter().any(|(t, _, _)| *t == topic) || unknown.contains(&topic) {
                     continue;
@@ -204,10 +208,29 @@ fn main() -> anyhow::Result<()> {
             break;
         }
     }
-    // What arrived while stopping.
-    let now = node.clock().now_ns().max(0) as u64;
-    for (_, tap, n) in &mut taps {
-        *n += tap.drain(&writer, now);
+    // What arrived while stopping, and what is still on its way: the launcher stops the
+    // recorder last, so the graph's last samples may still be in the sockets (on a loaded
+    // machine, for hundreds of ms). Drain until nothing came for QUIET, at most STOP_DRAIN.
+    const QUIET: Duration = Duration::from_millis(300);
+    const STOP_DRAIN: Duration = Duration::from_secs(3);
+    let stop = Instant::now();
+    let mut last_sample = stop;
+    loop {
+        let now = node.clock().now_ns().max(0) as u64;
+        let mut got = 0;
+        for (_, tap, n) in &mut taps {
+            let k = tap.drain(&writer, now);
+            *n += k;
+            got += k;
+        }
+        let t = Instant::now();
+        if got > 0 {
+            last_sample = t;
+        }
+        if t.duration_since(last_sample) >= QUIET || t.duration_since(stop) >= STOP_DRAIN {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
     }
     let received: BTreeMap<String, u64> = taps.iter().map(|(t, _, n)| (t.clone(), *n)).collect();
     let dropped = writer.counts().dropped.load(Ordering::Relaxed);
