@@ -18,8 +18,9 @@ fn config() -> PathBuf {
 
 /// Topics a graph reads that come from outside it, by target.
 fn external(target: Target, topic: &str) -> bool {
-    // rpl-launch asks the bridge for damping (on a failure, at the end of a robot run).
-    let launcher = topic == "/rpl/bridge/request";
+    // rpl-launch asks the bridge for damping (on a failure, at the end of a robot run); its
+    // judge reads a course scenario's verdict when there is one.
+    let launcher = topic == "/rpl/bridge/request" || topic == "/rpl/scenario/status";
     match target {
         Target::Sim => launcher,
         // The G1 itself, and the ZED ROS 2 wrapper's depth.
