@@ -23,6 +23,7 @@ use std::{
 
 use rpl_graph::{GraphOptions, InProcess};
 use rpl_runtime::config::{KeyError, Validate};
+pub use rpl_scenario::course::Direction;
 use serde::{Deserialize, Serialize};
 
 /// Why an evaluation could not go on.
@@ -50,25 +51,6 @@ pub enum EvalError {
         /// What went wrong.
         message: String,
     },
-}
-
-/// Which way an episode walks from the start (facing +x either way).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Direction {
-    /// Toward +x.
-    Forward,
-    /// Toward -x, walking backward.
-    Backward,
-}
-
-impl Direction {
-    fn name(self) -> &'static str {
-        match self {
-            Direction::Forward => "forward",
-            Direction::Backward => "backward",
-        }
-    }
 }
 
 /// One episode: everything that decides its outcome.
@@ -113,7 +95,7 @@ impl Episode {
 
     /// The course scenario that walks this episode (an `rpl-scenario` file).
     pub fn scenario_yaml(&self) -> String {
-        let sign = if self.direction == Direction::Forward { 1.0 } else { -1.0 };
+        let sign = self.direction.sign();
         format!(
             "# rpl-eval episode {id}\n\
              scenario:\n  name: eval_{family}_{level}_{seed}_{dir}\n  period: 0.02\n  course:\n    \
@@ -354,7 +336,6 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         None => ("NONE", "no course".into(), false, 0.0),
     };
     let reason = run.failure.clone().map_or(reason, |f| format!("run failed: {f}"));
-    let sign = if ep.direction == Direction::Forward { 1.0 } else { -1.0 };
     let o = &run.observed;
     Ok(Row {
         id,
@@ -367,7 +348,7 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         fell: o.fell,
         fell_t: o.fell_t,
         failure: run.failure.clone(),
-        progress: sign * x,
+        progress: ep.direction.sign() * x,
         dist: o.motion.dist,
         sim_time: run.sim_time,
     })

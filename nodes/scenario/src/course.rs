@@ -12,16 +12,34 @@
 
 use rpl_runtime::config::{KeyError, Validate};
 use rpl_terrain::TerrainSpec;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Which way a leg walks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// Toward +x, facing +x.
     Forward,
     /// Toward -x, still facing +x (walking backward).
     Backward,
+}
+
+impl Direction {
+    /// As written in a scenario file: `forward`, `backward`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Direction::Forward => "forward",
+            Direction::Backward => "backward",
+        }
+    }
+
+    /// +1 forward, -1 backward: the sign of x along the way.
+    pub fn sign(self) -> f64 {
+        match self {
+            Direction::Forward => 1.0,
+            Direction::Backward => -1.0,
+        }
+    }
 }
 
 /// One crossing.
@@ -297,10 +315,7 @@ impl CourseRun {
         match self.phase {
             Phase::Start => "stand",
             Phase::Pause { .. } => "pause",
-            Phase::Leg { leg, .. } => match self.course.legs[leg].direction {
-                Direction::Forward => "forward",
-                Direction::Backward => "backward",
-            },
+            Phase::Leg { leg, .. } => self.course.legs[leg].direction.name(),
             Phase::Done => "done",
         }
     }

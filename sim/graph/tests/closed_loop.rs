@@ -2,6 +2,8 @@
 //! and RobotState, the targets through LowCmd, exactly the interfaces the nodes use. The shared
 //! reference cases must be reproduced: no fall, pelvis xy within 2 cm of the reference at the end.
 
+mod reference;
+
 use std::path::{Path, PathBuf};
 
 use rpl_msgs::{
@@ -98,19 +100,6 @@ fn reference_csv(path: &Path, x_col: usize) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn falcon_arms(t: f64) -> [f32; 29] {
-    let mut r = [0.0f32; 29];
-    let phi = std::f64::consts::TAU * 0.5 * t;
-    let c = (1.0 - phi.cos()) / 2.0;
-    r[15] = (0.5 * phi.sin()) as f32;
-    r[22] = (-0.5 * phi.sin()) as f32;
-    r[16] = (0.3 * c) as f32;
-    r[23] = (-0.3 * c) as f32;
-    r[18] = (0.8 * c) as f32;
-    r[25] = (0.8 * c) as f32;
-    r
-}
-
 fn check(name: &str, got: &Outcome, reference: &[[f64; 3]]) {
     let n = reference.len().min(got.pelvis.len());
     let (a, b) = (got.pelvis[n - 1], reference[n - 1]);
@@ -138,7 +127,7 @@ fn falcon_cases_reproduce_the_reference_closed_loop() {
         let mut idle = LowCmd::default();
         idle.stamp_crc();
         let out = run(&mut s, &mut p, &cmd, steps, 0, idle, |t| {
-            if arms { falcon_arms(t) } else { [0.0; 29] }
+            if arms { reference::falcon_arms(t) } else { [0.0; 29] }
         });
         check(case, &out, &reference_csv(&dir.join(format!("{case}.csv")), 1));
     }

@@ -6,6 +6,8 @@
 //! it, every step's observation must equal the logged one (max abs diff < 1e-5) and the action
 //! the logged one (< 1e-4).
 
+mod reference;
+
 use std::path::{Path, PathBuf};
 
 use rpl_msgs::{
@@ -59,18 +61,7 @@ fn npz(path: &Path, key: &str) -> (Vec<u64>, Vec<f64>) {
 
 /// The upper-body reference of a FALCON case at control time `t` (reference/README.md).
 fn arms(case: &str, t: f64) -> [f32; 29] {
-    let mut r = [0.0f32; 29];
-    if case.ends_with("arms_stand") {
-        let phi = std::f64::consts::TAU * 0.5 * t;
-        let c = (1.0 - phi.cos()) / 2.0;
-        r[15] = (0.5 * phi.sin()) as f32;
-        r[22] = (-0.5 * phi.sin()) as f32;
-        r[16] = (0.3 * c) as f32;
-        r[23] = (-0.3 * c) as f32;
-        r[18] = (0.8 * c) as f32;
-        r[25] = (0.8 * c) as f32;
-    }
-    r
+    if case.ends_with("arms_stand") { reference::falcon_arms(t) } else { [0.0; 29] }
 }
 
 fn command(case: &str) -> LocomotionCommand {
