@@ -73,11 +73,17 @@ def echo_to_file(topic: str, typ: str, net: list, path) -> subprocess.Popen:
     return p
 
 
+def echoed(p: subprocess.Popen) -> list:
+    """The messages an `echo_to_file` has printed so far (whole lines only)."""
+    text = Path(p.path).read_text()
+    return [json.loads(line) for line in text[:text.rfind("\n") + 1].splitlines() if line.startswith("{")]
+
+
 def stop_echo(p: subprocess.Popen) -> list:
     """Stops an `echo_to_file` and returns the messages it printed."""
     p.send_signal(signal.SIGTERM)
     p.wait(timeout=30)
-    return [json.loads(line) for line in Path(p.path).read_text().splitlines() if line.startswith("{")]
+    return echoed(p)
 
 
 def wait_echoed(p: subprocess.Popen, pred, timeout=30) -> list:
@@ -85,8 +91,7 @@ def wait_echoed(p: subprocess.Popen, pred, timeout=30) -> list:
     (a function of the list); fails with the last few after `timeout` s."""
     deadline = time.monotonic() + timeout
     while True:
-        text = Path(p.path).read_text()
-        msgs = [json.loads(line) for line in text[:text.rfind("\n") + 1].splitlines() if line.startswith("{")]
+        msgs = echoed(p)
         if pred(msgs):
             return msgs
         assert time.monotonic() < deadline, f"{p.path}: {len(msgs)} messages, the last {msgs[-3:]}"
@@ -109,6 +114,16 @@ def recorder(tmp_path, name, topics, net):
     lines = [f"    - {{topic: {t}, type: {ty}" + (f", qos: {q}}}" if q else "}") for t, ty, q in topics]
     cfg.write_text("runtime: {dds: {network: loopback}}\nrecorder:\n  topics:\n" + "\n".join(lines) + "\n")
     return ([bin_dir() / "rpl-record", "--config", cfg, "--output", tmp_path / f"{name}.mcap", *net], "recording")
+
+
+def wait_until(pred, timeout, what):
+    """Waits until `pred()` holds; fails after `timeout` s naming `what` (a text, or a function
+    giving one at the time of failure)."""
+    end = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() >= end:
+            pytest.fail(f"timed out waiting for {what() if callable(what) else what}")
+        time.sleep(0.02)
 
 
 def recorded_counts(path) -> dict:

@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from conftest import REPO, bin_dir, next_domain, release_bin_dir
+from conftest import REPO, bin_dir, next_domain, release_bin_dir, wait_until
 from cyclone_peer import (
     CRC, FAULT_TARGETS_STALE, STATE_ACTIVE, STATE_DAMPING, BridgeStatus_,
     DataReader, DataWriter, DomainParticipant, Header_, IMUState_, JointTargets_, LocomotionCommand_, LowCmd_,
@@ -42,14 +42,6 @@ def matched(writer, timeout=15):
         assert time.monotonic() < end, "no reader matched"
         time.sleep(0.02)
     time.sleep(0.5)
-
-
-def until(pred, what, timeout=10.0):
-    """Waits until `pred()` holds; fails with `what()` after `timeout` s."""
-    end = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < end, what()
-        time.sleep(0.02)
 
 
 def take_until(reader, got, n, timeout=5.0):
@@ -212,8 +204,8 @@ def test_fault_injection_against_the_sim(tmp_path):
                                    source="attacker", joint_indices=list(range(15)), q=[math.nan] * 15, kp=[], kd=[]))
             cmd_w.write(walk)
             time.sleep(0.02)
-        until(lambda: rec.latest_state().targets_rejected >= before + 20,
-              lambda: f"{rec.latest_state().targets_rejected - before} of 20 NaN targets rejected")
+        wait_until(lambda: rec.latest_state().targets_rejected >= before + 20, 10,
+                   lambda: f"20 NaN targets rejected ({rec.latest_state().targets_rejected - before} were)")
         assert rec.latest_state().state == STATE_ACTIVE
         # 2. Corrupt LowState frames alongside the sim's.
         lw = DataWriter(dp, Topic(dp, "rt/lowstate", LowState_))
@@ -225,8 +217,8 @@ def test_fault_injection_against_the_sim(tmp_path):
             lw.write(bad)
             cmd_w.write(walk)
             time.sleep(0.02)
-        until(lambda: rec.latest_state().lowstate_rejected >= before + 20,
-              lambda: f"{rec.latest_state().lowstate_rejected - before} of 20 corrupt LowStates rejected")
+        wait_until(lambda: rec.latest_state().lowstate_rejected >= before + 20, 10,
+                   lambda: f"20 corrupt LowStates rejected ({rec.latest_state().lowstate_rejected - before} were)")
         assert rec.latest_state().state == STATE_ACTIVE, "corrupt frames must not disturb the bridge"
         # 3. Stop the policy mid-walk.
         for k in range(10):
@@ -242,7 +234,7 @@ def test_fault_injection_against_the_sim(tmp_path):
         def damping_sent():
             with rec.lock:
                 return any(t >= t_damp and all(m.kp == 0.0 for m in c.motor_cmd[:29]) for t, c in rec.lowcmd)
-        until(damping_sent, lambda: "no damping LowCmd after the damping status")
+        wait_until(damping_sent, 10, "a damping LowCmd after the damping status")
         with rec.lock:
             cmds = [c for _, c in rec.lowcmd]
         assert cmds

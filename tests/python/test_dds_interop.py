@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import next_domain, rpl_bin
+from conftest import next_domain, rpl_bin, wait_until
 from cyclone_peer import (
     CRC, DataReader, DataWriter, DomainParticipant, Header_, JointTargets_, LocomotionCommand_, LowCmd_,
     MotorCmd_, Time_, Topic, to_plain,
@@ -54,15 +54,6 @@ class RustNode:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
-
-
-def wait_until(pred, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    pytest.fail(f"timed out waiting for {what}")
 
 
 def sample_lowcmd(i=0):
