@@ -158,6 +158,42 @@ def wait_recorded(path, want: dict, timeout=60) -> dict:
         time.sleep(0.1)
 
 
+# The bridge's state watchdog in the sim configs (bridge.watchdog.state_timeout, seconds).
+STATE_WATCHDOG_S = 0.05
+
+
+def host_stall(summary: dict):
+    """The evidence, if a real-time run's failure was the host's rather than the stack's; else
+    None. It is when the bridge damped on a stale robot state while the run's own timing shows a
+    control-path process held for more than half the state watchdog: the sim's LowState and its
+    /clock reach the bridge on separate streams, so a host that holds one of them that long makes
+    sim time pass with no state, and damping is then the bridge's correct answer. (Seen once on a
+    shared CI host: state->LowCmd p99 61 ms, policy jitter p99 57 ms; on this 2-core machine
+    under `stress-ng --cpu 8` the worst was 32 ms with no damping.)"""
+    if "robot state stale" not in (summary.get("failure") or ""):
+        return None
+    t = summary.get("timing") or {}
+    worst = max(t.get("policy_jitter_p99_ms", 0.0), (t.get("state_to_lowcmd_ms") or {}).get("max", 0.0))
+    if worst <= 1000 * STATE_WATCHDOG_S / 2:
+        return None
+    return f"control path held {worst:.0f} ms (watchdog {1000 * STATE_WATCHDOG_S:.0f} ms)"
+
+
+def realtime_attempts(run, attempts=3):
+    """Runs `run(k)` (a real-time run, attempt k; returns a tuple whose [1] is its summary) until
+    one is not a host stall, and returns that result. A host that stalls every attempt fails the
+    test naming the evidence."""
+    stalls = []
+    for k in range(attempts):
+        result = run(k)
+        stall = host_stall(result[1])
+        if stall is None:
+            return result
+        stalls.append(stall)
+        print(f"real-time attempt {k + 1}: the host stalled ({stall}); running again")
+    pytest.fail(f"all {attempts} real-time runs ended on a host stall: {stalls}")
+
+
 @contextlib.contextmanager
 def running(tmp_path, nodes, timeout=60):
     """Starts each node of `nodes` ({name: (argv, ready text or None)}) with its output in

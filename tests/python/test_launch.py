@@ -10,7 +10,9 @@ reference rollouts of the original Python deploy logic.
   (falcon_deploy.py: mujoco + onnxruntime) within the same bounds.
 - The same run twice gives byte-identical trajectory files, and `rpl-graph` (the same node
   loops in one process on the in-memory bus, no DDS) gives the very bytes of each lockstep run.
-- Real time: the same scenarios do not fall, and the summary reports the control-loop timing.
+- Real time: the same scenarios do not fall, and the summary reports the control-loop timing
+  (a run whose own timing shows the host stalled the control path past the bridge's watchdog is
+  run again, up to three times: conftest.host_stall).
 - Killing any one node mid-run ends in a safe state and a failed run naming the node; killing the
   launcher itself leaves no node behind.
 """
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, bin_dir, next_domain, release_bin_dir
+from conftest import REPO, bin_dir, next_domain, realtime_attempts, release_bin_dir
 
 ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
 FALCON_REF = ASSETS / "reference" / "falcon"
@@ -164,9 +166,9 @@ def test_the_same_run_twice_gives_identical_trajectories(tmp_root):
 @pytest.mark.parametrize("case", list(CASES))
 def test_realtime_runs_do_not_fall_and_report_timing(case, tmp_root):
     profile, scenario, _ = CASES[case]
-    run_dir = tmp_root / f"realtime-{case}"
-    code, summary, out = launch(run_dir, "--profile", profile, "--scenario", scenario, "--realtime",
-                                bins=release_bin_dir())
+    code, summary, out = realtime_attempts(
+        lambda k: launch(tmp_root / f"realtime-{case}-{k}", "--profile", profile, "--scenario", scenario,
+                         "--realtime", bins=release_bin_dir()))
     assert code == 0, out[-4000:]
     assert summary["pace"] == "realtime" and summary["outcome"] == "completed"
     assert not summary["fell"], summary["motion"]

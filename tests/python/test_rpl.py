@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import rpl_contract as contract
-from conftest import REPO, release_bin_dir
+from conftest import REPO, realtime_attempts, release_bin_dir
 from test_depth import read
 from test_launch import _wait_pids, _wait_rows, launch, launch_cmd
 
@@ -133,33 +133,36 @@ def test_stopping_the_depth_mid_walk_puts_the_bridge_in_damping(fixtures, tmp_pa
     """Real time: the depth preprocessing is frozen (SIGSTOP) with the student walking; within
     perception_timeout.stop (0.5 s) the policy withholds its targets and asks the active bridge
     for damping, and the run fails with that reason."""
-    run_dir = tmp_path / "run"
-    log = open(tmp_path / "launch.stderr", "w+")
     (tmp_path / "scenario.yaml").write_text(SCENARIO)
-    cmd = launch_cmd(run_dir, "--profile", "rpl_sim_course", "--realtime",
-                     "--scenario", str(tmp_path / "scenario.yaml"),
-                     "--set", f"policy:policy.model={fixtures / 'rpl_student_fixture.onnx'}",
-                     "--set", "bridge:bridge.tilt_limit=100.0", bins=release_bin_dir())
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
-    depth_pid = None
-    try:
-        pids = _wait_pids(log, p, count=6)
-        depth_pid = pids["depth"]
-        _wait_rows(run_dir, 150, p)  # 3 s of sim (a row per policy step): past the stance, walking
-        os.kill(depth_pid, signal.SIGSTOP)
-        out, _ = p.communicate(timeout=60)
-    finally:
-        if depth_pid is not None:
-            try:
-                os.kill(depth_pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    log.seek(0)
-    err = log.read()
-    summary = json.loads((run_dir / "summary.json").read_text())
+
+    def attempt(k):
+        run_dir = tmp_path / f"run-{k}"
+        log = open(tmp_path / f"launch-{k}.stderr", "w+")
+        cmd = launch_cmd(run_dir, "--profile", "rpl_sim_course", "--realtime",
+                         "--scenario", str(tmp_path / "scenario.yaml"),
+                         "--set", f"policy:policy.model={fixtures / 'rpl_student_fixture.onnx'}",
+                         "--set", "bridge:bridge.tilt_limit=100.0", bins=release_bin_dir())
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+        depth_pid = None
+        try:
+            pids = _wait_pids(log, p, count=6)
+            depth_pid = pids["depth"]
+            _wait_rows(run_dir, 150, p)  # 3 s of sim (a row per policy step): past the stance, walking
+            os.kill(depth_pid, signal.SIGSTOP)
+            p.communicate(timeout=60)
+        finally:
+            if depth_pid is not None:
+                try:
+                    os.kill(depth_pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        log.seek(0)
+        return log.read(), json.loads((run_dir / "summary.json").read_text())
+
+    err, summary = realtime_attempts(attempt)
     assert summary["outcome"] == "failed", (summary["failure"], err[-3000:])
     assert "perception stale" in summary["failure"], summary["failure"]
     assert summary["bridge"]["state"] == "DAMPING", summary["bridge"]
