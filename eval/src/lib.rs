@@ -10,8 +10,9 @@
 //! already there ([`Results`]). [`report`] makes the success table per family × level with
 //! 95 % Wilson intervals.
 //!
-//! What it does not do (yet): domain randomization and payloads, the RPL course's
-//! forward/backward table, Ray, plots.
+//! The `rpl-eval` binary runs sweeps on worker processes or on a Ray cluster
+//! (`eval/ray/rpl_eval_ray.py`). What it does not do (yet): domain randomization and payloads,
+//! the RPL course's forward/backward table, plots.
 
 use std::{
     collections::{BTreeMap, BTreeSet},

@@ -2,14 +2,17 @@
 //! episode, streamed; a rerun skips the episodes already there), the episodes' scenario files
 //! and `report.md` into `--out`. Episodes run in worker processes (`rpl-eval worker`: episodes
 //! as JSON lines on stdin, rows on stdout), as many as cores by default; `--workers 1` runs them
-//! in this process.
+//! in this process; `--ray ADDRESS` (`auto` or HOST:PORT) sends them to a Ray cluster through
+//! the thin Python driver `eval/ray/rpl_eval_ray.py` (Ray tasks that call the same worker), with
+//! the same rows.
 
 use std::{
-    collections::VecDeque,
+    collections::{BTreeMap, VecDeque},
     io::{BufRead, BufReader, Write},
     path::{Path, PathBuf},
     process::{Command, Stdio},
     sync::{Arc, Mutex, mpsc},
+    thread::JoinHandle,
     time::Instant,
 };
 
@@ -29,8 +32,12 @@ struct Args {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Worker processes (default: the cores).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "ray")]
     workers: Option<usize>,
+    /// Run the episodes on a Ray cluster (`auto`: the one `ray start` made on this machine, or
+    /// HOST:PORT), one CPU each; needs `ray` in the Python of `$RPL_VENV` (else `python3`).
+    #[arg(long)]
+    ray: Option<String>,
     /// Override a sweep key, e.g. `--set sweep.seeds=2` (repeatable).
     #[arg(long = "set")]
     sets: Vec<String>,
@@ -74,6 +81,141 @@ fn worker(out: &Path, revision: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Runs `todo` on `workers` worker processes (or in this process for one), sending each row
+/// (or error) to `tx`.
+fn on_workers(
+    workers: usize,
+    todo: VecDeque<Episode>,
+    out: &Path,
+    revision: &str,
+    tx: mpsc::Sender<anyhow::Result<Row>>,
+) -> anyhow::Result<Vec<JoinHandle<()>>> {
+    let queue = Arc::new(Mutex::new(todo));
+    let mut handles = Vec::new();
+    if workers == 1 {
+        let (q, dir, rev) = (queue.clone(), out.to_path_buf(), revision.to_string());
+        handles.push(std::thread::spawn(move || {
+            while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
+                let r = run_episode(&ep, &dir, &rev).map_err(anyhow::Error::from);
+                if tx.send(r).is_err() {
+                    break;
+                }
+            }
+        }));
+        return Ok(handles);
+    }
+    let exe = std::env::current_exe()?;
+    for _ in 0..workers {
+        let mut child = Command::new(&exe)
+            .arg("worker")
+            .arg("--out")
+            .arg(out)
+            .arg("--revision")
+            .arg(revision)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .context("starting a worker")?;
+        let (q, tx) = (queue.clone(), tx.clone());
+        handles.push(std::thread::spawn(move || {
+            let (Some(mut stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+                return;
+            };
+            let mut lines = BufReader::new(stdout).lines();
+            while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
+                let sent = serde_json::to_string(&ep)
+                    .map_err(anyhow::Error::from)
+                    .and_then(|j| writeln!(stdin, "{j}").map_err(anyhow::Error::from));
+                let r = sent.and_then(|()| match lines.next() {
+                    Some(Ok(l)) => serde_json::from_str::<Row>(&l).map_err(anyhow::Error::from),
+                    Some(Err(e)) => Err(e.into()),
+                    None => Err(anyhow::anyhow!("episode {}: the worker exited", ep.id())),
+                });
+                let failed = r.is_err();
+                if tx.send(r).is_err() || failed {
+                    break;
+                }
+            }
+            drop(stdin);
+            let _ = child.wait();
+        }));
+    }
+    Ok(handles)
+}
+
+/// The Python that runs the Ray driver: `$RPL_VENV/bin/python` (launch_scripts/setup.sh's
+/// venv, which has `ray`), else `python3`.
+fn python() -> PathBuf {
+    std::env::var_os("RPL_VENV")
+        .map(|v| PathBuf::from(v).join("bin/python"))
+        .filter(|p| p.is_file())
+        .unwrap_or_else(|| PathBuf::from("python3"))
+}
+
+/// Runs `todo` on the Ray cluster at `address` through `eval/ray/rpl_eval_ray.py`: all episodes
+/// go to the driver's stdin, rows come back as their tasks finish. Episodes the driver returned
+/// no row for are reported as one error (a rerun retries them).
+fn on_ray(
+    address: &str,
+    todo: Vec<Episode>,
+    out: &Path,
+    revision: &str,
+    tx: mpsc::Sender<anyhow::Result<Row>>,
+) -> anyhow::Result<Vec<JoinHandle<()>>> {
+    if todo.is_empty() {
+        return Ok(Vec::new());
+    }
+    let root = rpl_launch::profile::config_root().join("..");
+    let script = root.join("eval/ray/rpl_eval_ray.py");
+    let python = python();
+    let mut child = Command::new(&python)
+        .arg(&script)
+        .args(["--address", address, "--revision", revision])
+        .arg("--worker-bin")
+        .arg(std::env::current_exe()?)
+        .arg("--out")
+        .arg(std::path::absolute(out)?)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("starting {} with {}", script.display(), python.display()))?;
+    let (Some(mut stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+        bail!("the Ray driver's pipes");
+    };
+    let mut waiting: BTreeMap<String, Episode> = todo.iter().map(|e| (e.id(), e.clone())).collect();
+    let feeder = std::thread::spawn(move || {
+        for ep in &todo {
+            let line = serde_json::to_string(ep).expect("an episode is JSON");
+            if writeln!(stdin, "{line}").is_err() {
+                break;
+            }
+        }
+    });
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let r = line.map_err(anyhow::Error::from).and_then(|l| {
+                let row: Row = serde_json::from_str(&l).context("a row from the Ray driver")?;
+                match waiting.remove(&row.id) {
+                    Some(ep) if ep == row.episode => Ok(row),
+                    _ => Err(anyhow::anyhow!("the Ray driver returned episode {} unasked", row.id)),
+                }
+            });
+            if tx.send(r).is_err() {
+                break;
+            }
+        }
+        let status = child.wait();
+        if !waiting.is_empty() {
+            let _ = tx.send(Err(anyhow::anyhow!(
+                "{} episode(s) got no row from Ray (the driver ended: {})",
+                waiting.len(),
+                status.map_or_else(|e| e.to_string(), |s| s.to_string())
+            )));
+        }
+    });
+    Ok(vec![feeder, reader])
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     rpl_runtime::logging::init(rpl_runtime::logging::LogFormat::Text, Some("warn"));
@@ -91,76 +233,42 @@ fn main() -> anyhow::Result<()> {
     let todo: VecDeque<Episode> =
         all.iter().filter(|e| !results.is_done(&e.id())).cloned().collect();
     let revision = revision();
-    let workers = args
-        .workers
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .clamp(1, todo.len().max(1));
-    eprintln!(
-        "rpl-eval: {}: {} episodes, {} done, {} to run on {workers} worker(s)",
-        sweep.name,
-        all.len(),
-        all.len() - todo.len(),
-        todo.len()
-    );
     let started = Instant::now();
     let total = todo.len();
     let (tx, rx) = mpsc::channel::<anyhow::Result<Row>>();
-    let queue = Arc::new(Mutex::new(todo));
-    let mut handles = Vec::new();
-    if workers == 1 {
-        let (q, tx, dir, rev) = (queue.clone(), tx.clone(), out.clone(), revision.clone());
-        handles.push(std::thread::spawn(move || {
-            while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
-                let r = run_episode(&ep, &dir, &rev).map_err(anyhow::Error::from);
-                if tx.send(r).is_err() {
-                    break;
-                }
-            }
-        }));
-    } else {
-        let exe = std::env::current_exe()?;
-        for _ in 0..workers {
-            let mut child = Command::new(&exe)
-                .arg("worker")
-                .arg("--out")
-                .arg(out)
-                .arg("--revision")
-                .arg(&revision)
-                .stdin(Stdio::piped())
-                .stdout(Stdio::piped())
-                .spawn()
-                .context("starting a worker")?;
-            let (q, tx) = (queue.clone(), tx.clone());
-            handles.push(std::thread::spawn(move || {
-                let (Some(mut stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take())
-                else {
-                    return;
-                };
-                let mut lines = BufReader::new(stdout).lines();
-                while let Some(ep) = q.lock().ok().and_then(|mut q| q.pop_front()) {
-                    let sent = serde_json::to_string(&ep)
-                        .map_err(anyhow::Error::from)
-                        .and_then(|j| writeln!(stdin, "{j}").map_err(anyhow::Error::from));
-                    let r = sent.and_then(|()| match lines.next() {
-                        Some(Ok(l)) => serde_json::from_str::<Row>(&l).map_err(anyhow::Error::from),
-                        Some(Err(e)) => Err(e.into()),
-                        None => Err(anyhow::anyhow!("episode {}: the worker exited", ep.id())),
-                    });
-                    let failed = r.is_err();
-                    if tx.send(r).is_err() || failed {
-                        break;
-                    }
-                }
-                drop(stdin);
-                let _ = child.wait();
-            }));
+    let handles = match &args.ray {
+        Some(address) => {
+            eprintln!(
+                "rpl-eval: {}: {} episodes, {} done, {total} to run on Ray ({address})",
+                sweep.name,
+                all.len(),
+                all.len() - total
+            );
+            on_ray(address, todo.into(), out, &revision, tx)?
         }
-    }
-    drop(tx);
+        None => {
+            let workers = args
+                .workers
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+                .clamp(1, total.max(1));
+            eprintln!(
+                "rpl-eval: {}: {} episodes, {} done, {total} to run on {workers} worker(s)",
+                sweep.name,
+                all.len(),
+                all.len() - total
+            );
+            on_workers(workers, todo, out, &revision, tx)?
+        }
+    };
     let (mut done, mut ok) = (0usize, 0usize);
     let mut first_error = None;
     for r in rx {
         match r {
+            Ok(row) if row.id != row.episode.id() => {
+                let e = anyhow::anyhow!("a row whose id {} is not its episode's", row.id);
+                eprintln!("rpl-eval: {e}");
+                first_error.get_or_insert(e);
+            }
             Ok(row) => {
                 done += 1;
                 ok += usize::from(row.success);
