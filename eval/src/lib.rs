@@ -100,7 +100,7 @@ impl Episode {
         format!(
             "# rpl-eval episode {id}\n\
              scenario:\n  name: eval_{family}_{level}_{seed}_{dir}\n  period: 0.02\n  course:\n    \
-             terrain: {terrain}\n    speed: {speed}\n    start_delay: 1.0\n    pause: 0.0\n    \
+             terrain: {terrain}\n    speed: {speed}\n    start_delay: {delay}\n    pause: 0.0\n    \
              check_period: 0.2\n    fall_height: 0.45\n    heading: {{line_y: 0.0}}\n    legs:\n      \
              - {{direction: {dir}, stop_x: {stop}, success_x: {goal}, time_limit: {limit}}}\n",
             id = self.id(),
@@ -113,9 +113,13 @@ impl Episode {
             stop = sign * (self.goal + 0.1),
             goal = sign * self.goal,
             limit = self.time_limit,
+            delay = COURSE_START_DELAY,
         )
     }
 }
+
+/// Seconds of stance before an episode's walk command.
+const COURSE_START_DELAY: f64 = 1.0;
 
 /// Levels: a list, or `{from, to, steps}` (inclusive, evenly spaced).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -276,6 +280,54 @@ impl Sweep {
     }
 }
 
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Goal reached in time, no fall, the run not failed.
+    Success,
+    /// A fall (see [`Fall`]).
+    Fall,
+    /// Standing, but short of the goal when the time ran out.
+    Timeout,
+    /// The stack stopped the walk for another reason (the bridge damped, not on tilt).
+    SafetyStop,
+    /// The run ended before a verdict.
+    NoVerdict,
+}
+
+/// What made an episode a fall.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FallCause {
+    /// The course check: the pelvis under `fall_height` over the surface under it.
+    Height,
+    /// The bridge's tilt limit: the pelvis tilted past `tilt_limit`, the bridge damped.
+    Tilt,
+    /// The monitor (pelvis low or tilted) without either of the above.
+    Monitor,
+}
+
+/// A fall: when (s of sim time) and what saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fall {
+    /// Sim time (s).
+    pub t: f64,
+    /// What saw it.
+    pub cause: FallCause,
+}
+
+/// Command tracking while walking: from 1 s after the walk command started to the verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Tracking {
+    /// Mean speed along the walking direction (m/s).
+    pub speed_mean: f64,
+    /// RMS of (speed along the direction - commanded), over 0.5 s windows (m/s).
+    pub speed_rmse: f64,
+    /// Largest |y| of the pelvis (m): the heading hold keeps it on y = 0.
+    pub lateral_max: f64,
+}
+
 /// One episode's result. Equal inputs give equal rows (no wall time in it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
@@ -290,22 +342,67 @@ pub struct Row {
     pub revision: String,
     /// Goal reached in time, no fall, the run not failed.
     pub success: bool,
+    /// How it ended.
+    pub outcome: Outcome,
     /// `PASS`, `FAIL`, or `NONE` (the run ended before a verdict).
     pub verdict: String,
     /// The course check's reason, or the run's failure.
     pub reason: String,
-    /// The monitor saw a fall (pelvis low or tilted).
-    pub fell: bool,
-    /// When (s of sim time).
-    pub fell_t: Option<f64>,
+    /// The fall, if any.
+    pub fall: Option<Fall>,
     /// The run failed (the bridge damped by itself), with the reason.
     pub failure: Option<String>,
     /// How far along x the pelvis got, in the episode's direction (m).
     pub progress: f64,
     /// Pelvis path length (m).
     pub dist: f64,
+    /// Command tracking (`None` if the walk lasted under a window past the settling second).
+    pub tracking: Option<Tracking>,
     /// Sim time the run lasted (s).
     pub sim_time: f64,
+}
+
+/// How long after the walk command tracking starts counting (s): the policy's acceleration.
+const TRACKING_SETTLE: f64 = 1.0;
+/// Tracking's velocity window (s).
+const TRACKING_WINDOW: f64 = 0.5;
+
+/// Command tracking over the trajectory rows (`t, base_x, base_y, ...` CSV, header first) from
+/// `from` to `to` (s), walking at `speed` along `sign` x. `None` with under one window of rows.
+pub fn tracking(
+    trajectory: &[String],
+    from: f64,
+    to: f64,
+    sign: f64,
+    speed: f64,
+) -> Option<Tracking> {
+    let pts: Vec<[f64; 3]> = trajectory
+        .iter()
+        .skip(1)
+        .filter_map(|l| {
+            let mut f = l.split(',').take(3).map(|v| v.parse::<f64>().ok());
+            Some([f.next()??, f.next()??, f.next()??])
+        })
+        .filter(|p| p[0] >= from - 1e-9 && p[0] <= to + 1e-9)
+        .collect();
+    let (first, last) = (pts.first()?, pts.last()?);
+    if last[0] - first[0] < TRACKING_WINDOW - 1e-9 {
+        return None;
+    }
+    let mut errs = Vec::new();
+    let mut start = 0;
+    for (i, p) in pts.iter().enumerate() {
+        if p[0] - pts[start][0] >= TRACKING_WINDOW - 1e-9 {
+            errs.push(sign * (p[1] - pts[start][1]) / (p[0] - pts[start][0]) - speed);
+            start = i;
+        }
+    }
+    let n = errs.len().max(1) as f64;
+    Some(Tracking {
+        speed_mean: sign * (last[1] - first[1]) / (last[0] - first[0]),
+        speed_rmse: (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+        lateral_max: pts.iter().map(|p| p[2].abs()).fold(0.0, f64::max),
+    })
 }
 
 /// Runs one episode in-process; its scenario file goes into `out/scenarios/`.
@@ -338,21 +435,73 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
     };
     let reason = run.failure.clone().map_or(reason, |f| format!("run failed: {f}"));
     let o = &run.observed;
+    let course = run.course.as_ref();
+    // The bridge damps on tilt with the reason `pelvis tilt {tilt} rad beyond {limit}`.
+    let tilt_at = run.bridge.as_ref().and_then(|b| {
+        b.transitions
+            .iter()
+            .find(|t| t.state == "DAMPING" && t.reason.contains("pelvis tilt"))
+            .map(|t| t.sim_time)
+    });
+    let (success, outcome, fall) = judge(
+        passed,
+        verdict,
+        run.failure.is_some(),
+        course.and_then(|c| c.fell_at),
+        tilt_at,
+        o.fell_t.filter(|_| o.fell),
+    );
+    let walk_from = COURSE_START_DELAY + TRACKING_SETTLE;
+    let walk_to = [course.and_then(|c| c.decided_at), fall.map(|f| f.t)]
+        .into_iter()
+        .flatten()
+        .fold(run.sim_time, f64::min);
     Ok(Row {
         id,
         episode: ep.clone(),
         scenario: rel,
         revision: revision.to_string(),
-        success: passed && run.failure.is_none() && !o.fell,
+        success,
+        outcome,
         verdict: verdict.into(),
         reason,
-        fell: o.fell,
-        fell_t: o.fell_t,
+        fall,
         failure: run.failure.clone(),
         progress: ep.direction.sign() * x,
         dist: o.motion.dist,
+        tracking: tracking(&run.trajectory, walk_from, walk_to, ep.direction.sign(), ep.speed),
         sim_time: run.sim_time,
     })
+}
+
+/// The rules of an episode's end: success is a PASS of the course check with no fall seen by
+/// the monitor and no failed run; a fall is the course check's (the pelvis under `fall_height`
+/// over the surface, `course_fell_at`), else the bridge's tilt damping (`tilt_at`), else the
+/// monitor's (`monitor_fell_at`); a failed run without a fall is a safety stop; a FAIL without
+/// a fall is the time running out.
+pub fn judge(
+    passed: bool,
+    verdict: &str,
+    run_failed: bool,
+    course_fell_at: Option<f64>,
+    tilt_at: Option<f64>,
+    monitor_fell_at: Option<f64>,
+) -> (bool, Outcome, Option<Fall>) {
+    let fall = match (course_fell_at, tilt_at, monitor_fell_at) {
+        (Some(t), _, _) => Some(Fall { t, cause: FallCause::Height }),
+        (None, Some(t), _) => Some(Fall { t, cause: FallCause::Tilt }),
+        (None, None, Some(t)) => Some(Fall { t, cause: FallCause::Monitor }),
+        _ => None,
+    };
+    let success = passed && verdict == "PASS" && !run_failed && monitor_fell_at.is_none();
+    let outcome = match (success, fall, run_failed, verdict) {
+        (true, ..) => Outcome::Success,
+        (_, Some(_), ..) => Outcome::Fall,
+        (_, None, true, _) => Outcome::SafetyStop,
+        (_, None, false, "FAIL") => Outcome::Timeout,
+        _ => Outcome::NoVerdict,
+    };
+    (success, outcome, fall)
 }
 
 /// A JSON-lines results file: one [`Row`] per line, appended and flushed as episodes finish.
@@ -504,6 +653,46 @@ mod tests {
         let (lo, hi) = wilson(0, 10);
         assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
         assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn each_end_rule_gives_its_outcome() {
+        let f = |t, cause| Some(Fall { t, cause });
+        assert_eq!(judge(true, "PASS", false, None, None, None), (true, Outcome::Success, None));
+        // The course check's fall comes first, then the bridge's tilt, then the monitor's.
+        let height = judge(false, "FAIL", false, Some(3.4), None, Some(3.3));
+        assert_eq!(height, (false, Outcome::Fall, f(3.4, FallCause::Height)));
+        let tilt = judge(false, "NONE", true, None, Some(4.7), Some(4.6));
+        assert_eq!(tilt, (false, Outcome::Fall, f(4.7, FallCause::Tilt)));
+        let seen = judge(false, "NONE", false, None, None, Some(2.0));
+        assert_eq!(seen, (false, Outcome::Fall, f(2.0, FallCause::Monitor)));
+        // A PASS the monitor saw fall, or in a failed run, is no success.
+        assert_eq!(judge(true, "PASS", false, None, None, Some(5.0)).1, Outcome::Fall);
+        assert_eq!(judge(true, "PASS", true, None, None, None).1, Outcome::SafetyStop);
+        assert_eq!(judge(false, "FAIL", false, None, None, None).1, Outcome::Timeout);
+        assert_eq!(judge(false, "NONE", false, None, None, None).1, Outcome::NoVerdict);
+    }
+
+    fn trajectory(speed: f64, sign: f64, until: f64) -> Vec<String> {
+        let mut rows = vec!["t,base_x,base_y,base_z".to_string()];
+        for k in 0..=(until / 0.02).round() as usize {
+            let t = k as f64 * 0.02;
+            let x = sign * speed * (t - 1.0).max(0.0);
+            rows.push(format!("{t},{x},{},0.78", 0.1 * (t / until)));
+        }
+        rows
+    }
+
+    #[test]
+    fn tracking_measures_the_speed_along_the_direction() {
+        let exact = tracking(&trajectory(0.5, -1.0, 8.0), 2.0, 8.0, -1.0, 0.5).expect("walked");
+        assert!((exact.speed_mean - 0.5).abs() < 1e-9, "{exact:?}");
+        assert!(exact.speed_rmse < 1e-9 && (exact.lateral_max - 0.1).abs() < 1e-9, "{exact:?}");
+        // Half the commanded speed: the error is the other half.
+        let slow = tracking(&trajectory(0.25, 1.0, 8.0), 2.0, 8.0, 1.0, 0.5).expect("walked");
+        assert!((slow.speed_rmse - 0.25).abs() < 1e-9 && (slow.speed_mean - 0.25).abs() < 1e-9);
+        // Under one window of walking: nothing to say.
+        assert_eq!(tracking(&trajectory(0.5, 1.0, 8.0), 2.0, 2.3, 1.0, 0.5), None);
     }
 
     #[test]

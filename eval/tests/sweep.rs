@@ -1,11 +1,12 @@
 //! Sweeps end to end in-process: FALCON (blind) walks the flat level of slope_up to its goal
 //! and does not climb the steepest; the same episodes twice give identical rows; a results
 //! file cut mid-line by a kill keeps its whole rows and the rerun redoes only the rest; a bad
-//! sweep names its key.
+//! sweep names its key; each way an episode ends is reported so (a fall on stairs as a fall, at
+//! its time, by the check that saw it; the tilt damping; the time running out).
 
 use std::path::{Path, PathBuf};
 
-use rpl_eval::{Direction, Episode, Results, Sweep, report, run_episode};
+use rpl_eval::{Direction, Episode, FallCause, Outcome, Results, Sweep, report, run_episode};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rpl-eval-{name}-{}", std::process::id()));
@@ -51,7 +52,8 @@ fn the_same_episodes_give_the_same_rows_and_the_verdicts_follow_the_terrain() {
     // Level 0 is flat: the goal, 1 m ahead, is reached; a 37 deg slope is not climbed.
     let (flat, steep) = (&a[0], &a[1]);
     assert!(flat.success && flat.verdict == "PASS", "{flat:?}");
-    assert!(flat.progress >= 1.0 && !flat.fell, "{flat:?}");
+    assert!(flat.progress >= 1.0 && flat.fall.is_none(), "{flat:?}");
+    assert_eq!(flat.outcome, Outcome::Success);
     assert!(!steep.success && steep.verdict != "PASS", "{steep:?}");
     // The report counts them per level.
     let md = report("test", &a);
@@ -80,13 +82,14 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         scenario: dir.join("x.yaml"),
         revision: "test".into(),
         success: true,
+        outcome: Outcome::Success,
         verdict: "PASS".into(),
         reason: String::new(),
-        fell: false,
-        fell_t: None,
+        fall: None,
         failure: None,
         progress: 1.0,
         dist: 1.0,
+        tracking: None,
         sim_time: 5.0,
     };
     let path = dir.join("results.jsonl");
@@ -170,4 +173,44 @@ fn the_binary_on_two_workers_gives_the_in_process_rows_and_a_rerun_only_does_wha
         std::fs::read_to_string(&path).expect("results").lines().map(str::to_string).collect();
     again.sort();
     assert_eq!(again, here);
+}
+
+#[test]
+fn each_way_an_episode_ends_is_reported_as_such() {
+    let dir = tmp("rules");
+    let ep = |profile: &str, family: &str, level, speed, time_limit| Episode {
+        profile: Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../config/launch/{profile}.yaml"))
+            .display()
+            .to_string(),
+        family: family.into(),
+        level,
+        seed: 0,
+        direction: Direction::Forward,
+        goal: 3.0,
+        speed,
+        time_limit,
+    };
+    let run = |e: Episode| run_episode(&e, &dir, "test").expect("episode");
+    // FALCON (blind) on stairs of 0.16 m risers: it walks into the first riser and falls; the
+    // course check (5 Hz) sees the pelvis under 0.45 m over the stairs.
+    let stairs = run(ep("falcon_sim", "stairs_up", 0.5, 0.5, 12.0));
+    assert_eq!(stairs.outcome, Outcome::Fall, "{stairs:?}");
+    let fall = stairs.fall.expect("a fall");
+    assert_eq!(fall.cause, FallCause::Height, "{stairs:?}");
+    // It fell where the stairs begin (0.75 m from the start), after the 1 s stance and some
+    // walking at 0.5 m/s, and the run stopped at that check.
+    assert!(fall.t > 2.0 && fall.t < 6.0 && stairs.progress > 0.75, "{stairs:?}");
+    assert!((stairs.sim_time - fall.t).abs() < 0.25, "{stairs:?}");
+    assert!(stairs.reason.contains(&format!("fell at {:.2} s", fall.t)), "{stairs:?}");
+    // FALCON's decoupled policy tips over on 0.05 m risers: the bridge's tilt limit damps first.
+    let tilt = run(ep("falcon_dec_loco_sim", "stairs_up", 0.0, 0.5, 12.0));
+    assert_eq!(tilt.outcome, Outcome::Fall, "{tilt:?}");
+    assert_eq!(tilt.fall.map(|f| f.cause), Some(FallCause::Tilt), "{tilt:?}");
+    assert!(tilt.failure.as_deref().is_some_and(|f| f.contains("pelvis tilt")), "{tilt:?}");
+    // Too slow for the goal: standing, short of it, when the time runs out.
+    let slow = run(ep("falcon_sim", "flat", 0.0, 0.2, 3.0));
+    assert_eq!((slow.outcome, slow.fall), (Outcome::Timeout, None), "{slow:?}");
+    let t = slow.tracking.expect("it walked for 3 s");
+    assert!((t.speed_mean - 0.2).abs() < 0.1 && t.speed_rmse < 0.2, "{t:?}");
 }

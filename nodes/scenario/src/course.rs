@@ -266,6 +266,8 @@ pub struct CourseRun {
     passed: u32,
     next_check: f64,
     command: CourseCommand,
+    /// When the verdict fell (s of sim time), and whether it was a fall.
+    decided: Option<(f64, bool)>,
 }
 
 /// The heading the hold steers to at lateral position `y` walking `direction`.
@@ -302,12 +304,23 @@ impl CourseRun {
             passed: 0,
             next_check: 0.0,
             command: CourseCommand { walk: false, vx: 0.0, yaw_rate: 0.0 },
+            decided: None,
         })
     }
 
     /// The verdict so far.
     pub fn verdict(&self) -> &Verdict {
         &self.verdict
+    }
+
+    /// The sim time of the verdict (`None` while running).
+    pub fn decided_at(&self) -> Option<f64> {
+        self.decided.map(|(t, _)| t)
+    }
+
+    /// The sim time of the check that found the pelvis under `fall_height` over the surface.
+    pub fn fell_at(&self) -> Option<f64> {
+        self.decided.filter(|(_, fell)| *fell).map(|(t, _)| t)
     }
 
     /// The phase's name (stand, pause, forward, backward, done).
@@ -352,7 +365,7 @@ impl CourseRun {
         let over = p.position[2] - self.surface(p.position[0], p.position[1]);
         if over.is_nan() || over < self.course.fall_height {
             let phase = self.phase();
-            self.finish(Verdict::Fail(format!(
+            self.finish(t, true, Verdict::Fail(format!(
                 "fell at {t:.2} s ({phase}): pelvis {over:.2} m over the surface at x {:.2} y {:.2} \
                  (limit {})",
                 p.position[0], p.position[1], self.course.fall_height
@@ -388,13 +401,17 @@ impl CourseRun {
                     let out_of_time = t - started + 1e-9 >= l.time_limit;
                     if (done && stopped) || out_of_time {
                         if !done {
-                            self.finish(Verdict::Fail(format!(
-                                "{} leg: pelvis x reached {:.2} m of {} m in {} s",
-                                self.phase(),
-                                self.reached,
-                                l.success_x,
-                                l.time_limit
-                            )));
+                            self.finish(
+                                t,
+                                false,
+                                Verdict::Fail(format!(
+                                    "{} leg: pelvis x reached {:.2} m of {} m in {} s",
+                                    self.phase(),
+                                    self.reached,
+                                    l.success_x,
+                                    l.time_limit
+                                )),
+                            );
                         } else {
                             self.passed += 1;
                             if leg + 1 < self.course.legs.len() {
@@ -402,7 +419,7 @@ impl CourseRun {
                                     Phase::Pause { leg: leg + 1, until: t + self.course.pause };
                                 self.set(true, 0.0, 0.0);
                             } else {
-                                self.finish(Verdict::Pass(self.pass_reason(t)));
+                                self.finish(t, false, Verdict::Pass(self.pass_reason(t)));
                             }
                         }
                         break;
@@ -449,7 +466,8 @@ impl CourseRun {
         self.command = CourseCommand { walk, vx: vx as f32, yaw_rate: yaw_rate as f32 };
     }
 
-    fn finish(&mut self, v: Verdict) {
+    fn finish(&mut self, t: f64, fell: bool, v: Verdict) {
+        self.decided = Some((t, fell));
         self.verdict = v;
         self.phase = Phase::Done;
         self.set(true, 0.0, 0.0);
@@ -551,6 +569,7 @@ mod tests {
             "{:?}",
             run.verdict()
         );
+        assert!(run.fell_at().is_none() && run.decided_at().is_some(), "out of time, no fall");
         let mut run = CourseRun::new(course(vec![forward()])).expect("course");
         let p = drive(&mut run, PelvisPose { position: [0.0, -2.0, 0.8], yaw: 0.0 }, 2.0, 0.0);
         let low = PelvisPose { position: [p.position[0], -2.0, 0.3], ..p };
@@ -561,6 +580,7 @@ mod tests {
             run.verdict()
         );
         assert_eq!(run.command().vx, 0.0, "a verdict stops the walk");
+        assert_eq!((run.fell_at(), run.decided_at()), (Some(2.2), Some(2.2)), "a fall, when");
         run.on_pose(2.4, p);
         assert!(matches!(run.verdict(), Verdict::Fail(_)), "a verdict is final");
     }

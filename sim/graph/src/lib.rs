@@ -322,6 +322,11 @@ pub struct CourseOutcome {
     pub progress: f64,
     /// Legs passed.
     pub legs_passed: u32,
+    /// Sim time of the verdict.
+    pub decided_at: Option<f64>,
+    /// Sim time of the check that found the pelvis fallen (under the course's `fall_height`
+    /// over the surface).
+    pub fell_at: Option<f64>,
 }
 
 fn parse(cmd: &NodeCommand) -> Result<NodeArgs, InProcessError> {
@@ -675,6 +680,8 @@ impl InProcess {
                         phase: c.phase(),
                         progress: c.progress(),
                         legs_passed: c.legs_passed(),
+                        decided_at: c.decided_at(),
+                        fell_at: c.fell_at(),
                     });
                 }
                 NodeKind::Health(h) => run.health = std::mem::take(&mut h.last),
