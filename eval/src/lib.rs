@@ -304,7 +304,8 @@ pub enum FallCause {
     Height,
     /// The bridge's tilt limit: the pelvis tilted past `tilt_limit`, the bridge damped.
     Tilt,
-    /// The monitor (pelvis low or tilted) without either of the above.
+    /// The monitor's tilt test (pelvis tilted past its `fall_tilt`) without either of the
+    /// above.
     Monitor,
 }
 
@@ -367,7 +368,8 @@ const TRACKING_SETTLE: f64 = 1.0;
 /// Tracking's velocity window (s).
 const TRACKING_WINDOW: f64 = 0.5;
 
-/// Command tracking over the trajectory rows (`t, base_x, base_y, ...` CSV, header first) from
+/// Command tracking over the trajectory rows (CSV with `t`, `base_x`, `base_y` columns, header
+/// first; either of the monitor's layouts) from
 /// `from` to `to` (s), walking at `speed` along `sign` x. `None` with under one window of rows.
 pub fn tracking(
     trajectory: &[String],
@@ -376,12 +378,16 @@ pub fn tracking(
     sign: f64,
     speed: f64,
 ) -> Option<Tracking> {
+    let header: Vec<&str> = trajectory.first()?.split(',').collect();
+    let col = |name| header.iter().position(|h| *h == name);
+    let cols = [col("t")?, col("base_x")?, col("base_y")?];
     let pts: Vec<[f64; 3]> = trajectory
         .iter()
         .skip(1)
         .filter_map(|l| {
-            let mut f = l.split(',').take(3).map(|v| v.parse::<f64>().ok());
-            Some([f.next()??, f.next()??, f.next()??])
+            let f: Vec<&str> = l.split(',').collect();
+            let v = |i: usize| f.get(cols[i])?.parse::<f64>().ok();
+            Some([v(0)?, v(1)?, v(2)?])
         })
         .filter(|p| p[0] >= from - 1e-9 && p[0] <= to + 1e-9)
         .collect();
@@ -449,7 +455,9 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         run.failure.is_some(),
         course.and_then(|c| c.fell_at),
         tilt_at,
-        o.fell_t.filter(|_| o.fell),
+        // The monitor's height test measures from the starting ground, not the surface under
+        // the pelvis (on terrain that descends it sees a fall that is none): its tilt test only.
+        o.fell_t.filter(|_| o.fell_by == Some("tilt")),
     );
     let walk_from = COURSE_START_DELAY + TRACKING_SETTLE;
     let walk_to = [course.and_then(|c| c.decided_at), fall.map(|f| f.t)]
@@ -477,7 +485,7 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
 /// The rules of an episode's end: success is a PASS of the course check with no fall seen by
 /// the monitor and no failed run; a fall is the course check's (the pelvis under `fall_height`
 /// over the surface, `course_fell_at`), else the bridge's tilt damping (`tilt_at`), else the
-/// monitor's (`monitor_fell_at`); a failed run without a fall is a safety stop; a FAIL without
+/// monitor's tilt test (`monitor_fell_at`); a failed run without a fall is a safety stop; a FAIL without
 /// a fall is the time running out.
 pub fn judge(
     passed: bool,
@@ -637,8 +645,35 @@ pub fn report(title: &str, rows: &[Row]) -> String {
             s.push('\n');
         }
         s.push('\n');
+        let _ = writeln!(s, "{}\n", outcomes(rows, profile, *dir));
     }
     s
+}
+
+/// One line on how the episodes of `profile` walking `dir` ended: counts per outcome (falls
+/// by cause) and the median speed error while walking.
+fn outcomes(rows: &[Row], profile: &str, dir: Direction) -> String {
+    let mine: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.episode.profile == profile && r.episode.direction == dir)
+        .collect();
+    let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
+    let cause = |c: FallCause| mine.iter().filter(|r| r.fall.is_some_and(|f| f.cause == c)).count();
+    let mut rmse: Vec<f64> = mine.iter().filter_map(|r| r.tracking.map(|t| t.speed_rmse)).collect();
+    rmse.sort_by(f64::total_cmp);
+    let median = rmse.get(rmse.len() / 2).map_or("-".into(), |m| format!("{m:.3} m/s"));
+    format!(
+        "Outcomes: {} success, {} fall ({} height, {} tilt, {} monitor), {} timeout, {} safety \
+         stop, {} no verdict; median speed RMSE while walking {median}.",
+        count(Outcome::Success),
+        count(Outcome::Fall),
+        cause(FallCause::Height),
+        cause(FallCause::Tilt),
+        cause(FallCause::Monitor),
+        count(Outcome::Timeout),
+        count(Outcome::SafetyStop),
+        count(Outcome::NoVerdict),
+    )
 }
 
 #[cfg(test)]
@@ -674,11 +709,12 @@ mod tests {
     }
 
     fn trajectory(speed: f64, sign: f64, until: f64) -> Vec<String> {
-        let mut rows = vec!["t,base_x,base_y,base_z".to_string()];
+        // unitree_rl_gym's layout: the step first.
+        let mut rows = vec!["step,t,base_x,base_y,base_z".to_string()];
         for k in 0..=(until / 0.02).round() as usize {
             let t = k as f64 * 0.02;
             let x = sign * speed * (t - 1.0).max(0.0);
-            rows.push(format!("{t},{x},{},0.78", 0.1 * (t / until)));
+            rows.push(format!("{k},{t},{x},{},0.78", 0.1 * (t / until)));
         }
         rows
     }
@@ -691,8 +727,10 @@ mod tests {
         // Half the commanded speed: the error is the other half.
         let slow = tracking(&trajectory(0.25, 1.0, 8.0), 2.0, 8.0, 1.0, 0.5).expect("walked");
         assert!((slow.speed_rmse - 0.25).abs() < 1e-9 && (slow.speed_mean - 0.25).abs() < 1e-9);
-        // Under one window of walking: nothing to say.
+        // Under one window of walking, or no pelvis columns: nothing to say.
         assert_eq!(tracking(&trajectory(0.5, 1.0, 8.0), 2.0, 2.3, 1.0, 0.5), None);
+        let blind = vec!["t,q_0".to_string(), "0,0.1".to_string(), "1,0.1".to_string()];
+        assert_eq!(tracking(&blind, 0.0, 1.0, 1.0, 0.5), None);
     }
 
     #[test]

@@ -8,7 +8,7 @@
 
 use std::{
     collections::{BTreeMap, VecDeque},
-    io::{BufRead, BufReader, Write},
+    io::{BufRead, BufReader, IsTerminal, Write},
     path::{Path, PathBuf},
     process::{Command, Stdio},
     sync::{Arc, Mutex, mpsc},
@@ -261,6 +261,7 @@ fn main() -> anyhow::Result<()> {
         }
     };
     let (mut done, mut ok) = (0usize, 0usize);
+    let tty = std::io::stderr().is_terminal();
     let mut first_error = None;
     for r in rx {
         match r {
@@ -274,10 +275,29 @@ fn main() -> anyhow::Result<()> {
                 ok += usize::from(row.success);
                 let e = &row.episode;
                 let eta = started.elapsed().as_secs_f64() / done as f64 * (total - done) as f64;
-                eprintln!(
-                    "[{done}/{total}] {} {} level {} seed {} {:?}: {} ({}) | success {ok}/{done}, ETA {eta:.0} s",
-                    e.profile, e.family, e.level, e.seed, e.direction, row.verdict, row.reason
+                let what = format!(
+                    "{} {} level {} seed {} {}: {:?}",
+                    e.profile,
+                    e.family,
+                    e.level,
+                    e.seed,
+                    e.direction.name(),
+                    row.outcome
                 );
+                if tty {
+                    // One line that redraws: a bar, the counts, ETA and the last episode.
+                    let bar: String =
+                        (0..30).map(|i| if i * total < 30 * done { '#' } else { '-' }).collect();
+                    eprint!(
+                        "\r\x1b[2K[{bar}] {done}/{total}, success {ok}/{done} ({:.0} %), ETA {eta:.0} s | {what}",
+                        100.0 * ok as f64 / done as f64
+                    );
+                } else {
+                    eprintln!(
+                        "[{done}/{total}] {what} ({}) | success {ok}/{done}, ETA {eta:.0} s",
+                        row.reason
+                    );
+                }
                 results.push(row)?;
             }
             Err(e) => {
@@ -285,6 +305,9 @@ fn main() -> anyhow::Result<()> {
                 first_error.get_or_insert(e);
             }
         }
+    }
+    if tty && done > 0 {
+        eprintln!();
     }
     for h in handles {
         let _ = h.join();

@@ -290,6 +290,9 @@ pub struct Observed {
     pub fell: bool,
     /// When it first fell (s).
     pub fell_t: Option<f64>,
+    /// Which test saw the fall: `height` (over the starting ground, which knows no terrain) or
+    /// `tilt`.
+    pub fell_by: Option<&'static str>,
     /// Motion metrics.
     pub motion: Motion,
     /// Tracking errors.
@@ -330,6 +333,7 @@ pub struct Monitor {
     n_z: usize,
     motion: Motion,
     fell_t: Option<f64>,
+    fell_by: Option<&'static str>,
     last_cmd: Option<Command>,
     cmd_changed_at: f64,
     walk_err: [f64; 3],
@@ -371,6 +375,7 @@ impl Monitor {
             n_z: 0,
             motion: Motion { min_z: f64::INFINITY, ..Motion::default() },
             fell_t: None,
+            fell_by: None,
             last_cmd: None,
             cmd_changed_at: 0.0,
             walk_err: [0.0; 3],
@@ -570,9 +575,15 @@ impl Monitor {
         self.motion.min_z = self.motion.min_z.min(z);
         let tilt = b.tilt();
         self.motion.max_tilt = self.motion.max_tilt.max(tilt);
-        if self.fell_t.is_none() && (z - ground < self.cfg.fall_height || tilt > self.cfg.fall_tilt)
-        {
-            self.fell_t = Some(row.t);
+        if self.fell_t.is_none() {
+            self.fell_by = if z - ground < self.cfg.fall_height {
+                Some("height")
+            } else if tilt > self.cfg.fall_tilt {
+                Some("tilt")
+            } else {
+                None
+            };
+            self.fell_t = self.fell_by.map(|_| row.t);
         }
         let Some(cmd) = self.command_at(row.t) else { return };
         if self.last_cmd != Some(cmd) {
@@ -642,6 +653,7 @@ impl Monitor {
             control_steps: self.action_lat.len(),
             fell: self.fell_t.is_some(),
             fell_t: self.fell_t,
+            fell_by: self.fell_by,
             motion,
             tracking: Tracking {
                 walk_samples: self.walk_n,
@@ -787,6 +799,7 @@ mod tests {
             m.pelvis(m.tick_time(k), at(0.0, z));
         }
         assert_eq!(m.observed().fell_t, Some(0.04), "only the drop to -0.2 m is a fall");
+        assert_eq!(m.observed().fell_by, Some("height"));
         let mut m = Monitor::new(cfg(), true).expect("monitor");
         let tilted = |a: f64| Pelvis {
             position: [0.0, 0.0, 0.75],
@@ -798,7 +811,7 @@ mod tests {
             m.pelvis(m.tick_time(k), tilted(a));
         }
         let o = m.observed();
-        assert_eq!(o.fell_t, Some(0.02));
+        assert_eq!((o.fell_t, o.fell_by), (Some(0.02), Some("tilt")));
         assert!((o.motion.max_tilt - 1.1).abs() < 1e-9);
     }
 
