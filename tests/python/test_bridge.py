@@ -8,10 +8,14 @@
   NaN targets never reach rt/lowcmd, corrupt LowState frames are ignored and counted, stopping the
   policy mid-walk gives damping within the watchdog limit with no target jump, and a killed and
   restarted bridge re-acquires the robot state and starts again from zero torque.
+- Stopped and continued (SIGSTOP/SIGCONT, as a debugger or Ctrl-Z does), which ends RustDDS's
+  event loop, the bridge exits with an error naming the lost DDS thread instead of running on
+  deaf and mute.
 """
 
 import json
 import math
+import os
 import signal
 import struct
 import subprocess
@@ -267,3 +271,45 @@ def test_fault_injection_against_the_sim(tmp_path):
     finally:
         for p in procs:
             stop(p)
+
+
+def _proc_state(pid):
+    """The process state letter of /proc/<pid>/stat (`T`: stopped), or None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return None
+
+
+def test_a_bridge_stopped_and_continued_exits_rather_than_running_deaf(tmp_path):
+    """RustDDS ends its participant's event loop when a poll is interrupted, and Linux interrupts
+    epoll_wait when a process is stopped and continued. Without the runtime's watch on those
+    threads the bridge ran on with no DDS: its sim clock froze, so no watchdog fired, and it sent
+    nothing (measured: a real-time walk fell at 4.4 s with the bridge still ACTIVE)."""
+    net = ["--network", "loopback", "--domain-id", str(next_domain())]
+    path = tmp_path / "bridge.log"
+    log = open(path, "w+")
+    bridge = start("rpl-bridge", "--config", str(REPO / "config" / "bridge" / "g1_29dof_sim.yaml"), *net, log=log)
+    try:
+        wait_until(lambda: "bridge running" in path.read_text() or bridge.poll() is not None, 60,
+                   "the bridge to start")
+        # Each stop lands while the event loop waits in its poll (it is idle: no peers); one is
+        # enough, a few are allowed.
+        for _ in range(5):
+            if bridge.poll() is not None:
+                break
+            os.kill(bridge.pid, signal.SIGSTOP)
+            wait_until(lambda: _proc_state(bridge.pid) in ("T", None), 10, "the bridge to be stopped")
+            os.kill(bridge.pid, signal.SIGCONT)
+            try:
+                bridge.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.wait()
+    text = path.read_text()
+    assert bridge.returncode not in (None, 0, -9), text[-3000:]
+    assert "the DDS thread" in text and "can no longer send or receive" in text, text[-3000:]

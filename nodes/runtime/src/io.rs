@@ -248,7 +248,8 @@ fn drive<'a, L: NodeLoop<DdsIo<'a>>>(io: &mut DdsIo<'a>, lp: &mut L) -> Result<(
             Next::At(t) => Some(t),
         };
         if io.node.shutdown().is_requested() || io.wait_until(deadline)? == Wake::Shutdown {
-            return Ok(());
+            // A shutdown because the DDS threads ended is a failure of the node.
+            return io.node.check_dds().map_err(LoopError::from);
         }
     }
 }

@@ -39,6 +39,7 @@ pub mod cdr;
 mod clock;
 pub mod config;
 pub mod dds;
+mod dds_watch;
 pub mod doorbell;
 pub mod health;
 pub mod io;
@@ -94,5 +95,14 @@ pub enum RuntimeError {
         what: String,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// The DDS participant lost a thread: the node can neither send nor receive.
+    #[error(
+        "the DDS thread `{thread}` ended (RustDDS ends it when its poll is interrupted, e.g. the \
+         process was stopped and continued): this node can no longer send or receive"
+    )]
+    DdsLost {
+        /// The thread's name.
+        thread: String,
     },
 }

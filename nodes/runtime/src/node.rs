@@ -116,6 +116,7 @@ pub struct RplNode {
     clock: Clock,
     shutdown: Shutdown,
     clock_thread: Option<std::thread::JoinHandle<()>>,
+    dds_watch: crate::dds_watch::DdsWatch,
     shm_config: ShmConfig,
     shm: Option<ShmNode>,
     context: Context,
@@ -136,7 +137,9 @@ impl RplNode {
             dds::resolve_domain_id(args.domain_id, config.dds.domain_id, env.as_deref())?;
         let network = args.network.clone().unwrap_or_else(|| config.dds.network.clone());
         let shutdown = Shutdown::on_signals()?;
-        let context = dds::create_context(domain_id, &network)?;
+        let (context, dds_threads) =
+            crate::dds_watch::while_creating(|| dds::create_context(domain_id, &network))?;
+        let dds_watch = crate::dds_watch::DdsWatch::start(dds_threads, &shutdown)?;
         let node_name = NodeName::new(namespace, name)
             .map_err(|e| RuntimeError::Dds(format!("node name {namespace}/{name}: {e:?}")))?;
         let mut node = context
@@ -162,6 +165,7 @@ impl RplNode {
             clock,
             shutdown,
             clock_thread,
+            dds_watch,
             shm_config: config.shm.clone(),
             shm: None,
             context,
@@ -216,9 +220,19 @@ impl RplNode {
         &self.clock
     }
 
-    /// The shutdown flag (set by SIGINT/SIGTERM).
+    /// The shutdown flag (set by SIGINT/SIGTERM, and when the DDS threads end).
     pub fn shutdown(&self) -> &Shutdown {
         &self.shutdown
+    }
+
+    /// Fails if the node's DDS participant lost one of its threads (RustDDS ends them when a
+    /// poll is interrupted, e.g. the process was stopped and continued): the node can no longer
+    /// send or receive, and its shutdown was requested.
+    pub fn check_dds(&self) -> Result<(), RuntimeError> {
+        match self.dds_watch.lost() {
+            Some(thread) => Err(RuntimeError::DdsLost { thread }),
+            None => Ok(()),
+        }
     }
 
     /// The underlying ros2-client node (matching counts, graph queries).
@@ -263,7 +277,9 @@ impl RplNode {
     }
 
     /// Waits with `waiter` until input, `timeout` or shutdown, publishing heartbeats on time
-    /// meanwhile. Returns [`Wake::Timeout`] only when `timeout` itself passed.
+    /// meanwhile. Returns [`Wake::Timeout`] only when `timeout` itself passed, and
+    /// [`RuntimeError::DdsLost`] instead of [`Wake::Shutdown`] when the shutdown came from the
+    /// DDS threads ending.
     pub fn wait(
         &mut self,
         waiter: &mut Waiter,
@@ -282,6 +298,7 @@ impl RplNode {
                     return Ok(Wake::Timeout);
                 }
                 Wake::Timeout => continue,
+                Wake::Shutdown => return self.check_dds().map(|()| Wake::Shutdown),
                 other => return Ok(other),
             }
         }
@@ -303,6 +320,7 @@ impl Drop for RplNode {
         if let Some(t) = self.clock_thread.take() {
             let _ = t.join();
         }
+        self.dds_watch.join();
         std::thread::sleep(LEAVE_LINGER);
         tracing::info!(node = %self.node.fully_qualified_name(), "node stopped");
     }
