@@ -10,9 +10,10 @@
 //! already there ([`Results`]). [`report`] makes the success table per family × level with
 //! 95 % Wilson intervals.
 //!
-//! The `rpl-eval` binary runs sweeps on worker processes or on a Ray cluster
-//! (`eval/ray/rpl_eval_ray.py`). What it does not do (yet): domain randomization and payloads,
-//! the RPL course's forward/backward table, plots.
+//! An episode may add the paper's domain randomization (the sim's `randomization`, sampled
+//! from the episode's seed) and a payload on the hands. The `rpl-eval` binary runs sweeps on
+//! worker processes or on a Ray cluster (`eval/ray/rpl_eval_ray.py`). What it does not do
+//! (yet): the RPL course's forward/backward table, foot-edge contacts, torque ratios, plots.
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -74,7 +75,25 @@ pub struct Episode {
     pub speed: f64,
     /// Seconds of walking allowed (after 1 s of stance).
     pub time_limit: f64,
+    /// The paper's domain randomization (friction, link and base mass, base COM, control
+    /// delay; `sim.randomization`), sampled from `seed`. Left out of the id when off.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub randomization: bool,
+    /// Payload (kg), as a downward force shared by the hand bodies. Left out of the id when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub payload: f64,
 }
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+/// Standard gravity (m/s^2), for a payload's weight.
+const G: f64 = 9.806_65;
 
 impl Episode {
     /// A stable id: a hash of the episode's fields (the same episode always has the same id).
@@ -92,6 +111,30 @@ impl Episode {
     /// The terrain as `sim.terrain` takes it.
     pub fn terrain(&self) -> String {
         format!("{{family: {}, level: {}, seed: {}}}", self.family, self.level, self.seed)
+    }
+
+    /// The sim's `sim:` settings of this episode: the terrain, and the randomization and
+    /// payload when on (the sim's two hand bodies share the payload's weight). With the
+    /// scenario file they re-run the episode alone (`rpl-graph --set 'sim:...'`).
+    pub fn sim_sets(&self) -> Vec<String> {
+        let mut sets = vec![format!("sim.terrain={}", self.terrain())];
+        if self.randomization || self.payload > 0.0 {
+            let mut r = format!("{{enabled: true, seed: {}", self.seed);
+            if self.randomization {
+                r.push_str(
+                    ", friction: [0.5, 1.25], link_mass_scale: [0.9, 1.2], base_mass_add: [-1.0, \
+                     3.0], base_com_offset: [[-0.025, 0.025], [-0.05, 0.05], [-0.05, 0.05]], \
+                     control_delay: [0.0, 0.02]",
+                );
+            }
+            if self.payload > 0.0 {
+                let f = self.payload * G / 2.0;
+                r.push_str(&format!(", hand_force_z: [{f}, {f}]"));
+            }
+            r.push('}');
+            sets.push(format!("sim.randomization={r}"));
+        }
+        sets
     }
 
     /// The course scenario that walks this episode (an `rpl-scenario` file).
@@ -184,6 +227,16 @@ pub struct Sweep {
     /// Seconds of walking allowed.
     #[serde(default = "d_time_limit")]
     pub time_limit: f64,
+    /// The paper's domain randomization on every episode (default off).
+    #[serde(default)]
+    pub randomization: bool,
+    /// Payloads (kg; default `[0]`).
+    #[serde(default = "d_payloads")]
+    pub payloads: Vec<f64>,
+}
+
+fn d_payloads() -> Vec<f64> {
+    vec![0.0]
 }
 
 fn d_directions() -> Vec<Direction> {
@@ -216,6 +269,7 @@ impl Validate for SweepFile {
             ("sweep.levels", s.levels.values().is_empty()),
             ("sweep.directions", s.directions.is_empty()),
             ("sweep.seeds", s.seeds == 0),
+            ("sweep.payloads", s.payloads.is_empty()),
         ] {
             if empty {
                 return Err(KeyError::new(key, "must not be empty (or 0)"));
@@ -232,6 +286,9 @@ impl Validate for SweepFile {
                     format!("`{f}` has its own legs: run its course profile (not yet in sweeps)"),
                 ));
             }
+        }
+        if s.payloads.iter().any(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(KeyError::new("sweep.payloads", "each must be >= 0 kg"));
         }
         if s.levels.values().iter().any(|l| !(0.0..=1.0).contains(l)) {
             return Err(KeyError::new("sweep.levels", "each must be in [0, 1]"));
@@ -253,24 +310,28 @@ impl Sweep {
         Ok(rpl_runtime::config::load::<SweepFile>(path, overrides)?.sweep)
     }
 
-    /// Every episode, in a fixed order (profile, family, level, direction, seed).
+    /// Every episode, in a fixed order (profile, family, level, direction, payload, seed).
     pub fn episodes(&self) -> Vec<Episode> {
         let mut out = Vec::new();
         for profile in &self.profiles {
             for family in &self.families {
                 for level in self.levels.values() {
                     for &direction in &self.directions {
-                        for seed in 0..self.seeds {
-                            out.push(Episode {
-                                profile: profile.clone(),
-                                family: family.clone(),
-                                level,
-                                seed,
-                                direction,
-                                goal: self.goal,
-                                speed: self.speed,
-                                time_limit: self.time_limit,
-                            });
+                        for &payload in &self.payloads {
+                            for seed in 0..self.seeds {
+                                out.push(Episode {
+                                    profile: profile.clone(),
+                                    family: family.clone(),
+                                    level,
+                                    seed,
+                                    direction,
+                                    goal: self.goal,
+                                    speed: self.speed,
+                                    time_limit: self.time_limit,
+                                    randomization: self.randomization,
+                                    payload,
+                                });
+                            }
                         }
                     }
                 }
@@ -337,7 +398,7 @@ pub struct Row {
     /// The episode.
     pub episode: Episode,
     /// The scenario file it ran, relative to the output folder (re-run the episode alone with
-    /// `rpl-graph --profile P --scenario F --set 'sim:sim.terrain=...'`).
+    /// `rpl-graph --profile P --scenario F` and a `--set 'sim:...'` per [`Episode::sim_sets`]).
     pub scenario: PathBuf,
     /// Git revision of the stack.
     pub revision: String,
@@ -423,7 +484,7 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         .map_err(|e| EvalError::Profile(ep.profile.clone(), e.to_string()))?;
     let opts = GraphOptions {
         scenario: Some(scenario.clone()),
-        sets: vec![("sim".into(), format!("sim.terrain={}", ep.terrain()))],
+        sets: ep.sim_sets().into_iter().map(|v| ("sim".to_string(), v)).collect(),
         ..GraphOptions::default()
     };
     let graph_err = |source| EvalError::Graph { id: id.clone(), source };
@@ -597,14 +658,14 @@ pub fn wilson(k: u64, n: u64) -> (f64, f64) {
 pub fn report(title: &str, rows: &[Row]) -> String {
     /// (successes, episodes) by level (in millionths).
     type ByLevel = BTreeMap<u64, (u64, u64)>;
-    let mut groups: BTreeMap<(String, Direction), BTreeMap<String, ByLevel>> = BTreeMap::new();
+    let mut groups: BTreeMap<Group, BTreeMap<String, ByLevel>> = BTreeMap::new();
     let mut levels: BTreeSet<u64> = BTreeSet::new();
     for r in rows {
         let e = &r.episode;
         let lk = (e.level * 1e6).round() as u64;
         levels.insert(lk);
         let c = groups
-            .entry((e.profile.clone(), e.direction))
+            .entry(Group::of(e))
             .or_default()
             .entry(e.family.clone())
             .or_default()
@@ -614,8 +675,8 @@ pub fn report(title: &str, rows: &[Row]) -> String {
         c.1 += 1;
     }
     let mut s = format!("# {title}\n\n");
-    for ((profile, dir), fams) in &groups {
-        let _ = writeln!(s, "## {profile}, {}\n", dir.name());
+    for (group, fams) in &groups {
+        let _ = writeln!(s, "## {}\n", group.title());
         let _ = write!(s, "| family |");
         for l in &levels {
             let _ = write!(s, " level {} |", *l as f64 / 1e6);
@@ -645,18 +706,47 @@ pub fn report(title: &str, rows: &[Row]) -> String {
             s.push('\n');
         }
         s.push('\n');
-        let _ = writeln!(s, "{}\n", outcomes(rows, profile, *dir));
+        let _ = writeln!(s, "{}\n", outcomes(rows, group));
     }
     s
 }
 
-/// One line on how the episodes of `profile` walking `dir` ended: counts per outcome (falls
-/// by cause) and the median speed error while walking.
-fn outcomes(rows: &[Row], profile: &str, dir: Direction) -> String {
-    let mine: Vec<&Row> = rows
-        .iter()
-        .filter(|r| r.episode.profile == profile && r.episode.direction == dir)
-        .collect();
+/// A table of the report: one policy, direction, payload and randomization.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+struct Group {
+    profile: String,
+    direction: Direction,
+    /// Grams.
+    payload: u64,
+    randomization: bool,
+}
+
+impl Group {
+    fn of(e: &Episode) -> Group {
+        Group {
+            profile: e.profile.clone(),
+            direction: e.direction,
+            payload: (e.payload * 1e3).round() as u64,
+            randomization: e.randomization,
+        }
+    }
+
+    fn title(&self) -> String {
+        let mut t = format!("{}, {}", self.profile, self.direction.name());
+        if self.payload > 0 {
+            let _ = write!(t, ", payload {} kg", self.payload as f64 / 1e3);
+        }
+        if self.randomization {
+            t.push_str(", randomized");
+        }
+        t
+    }
+}
+
+/// One line on how the episodes of `group` ended: counts per outcome (falls by cause) and the
+/// median speed error while walking.
+fn outcomes(rows: &[Row], group: &Group) -> String {
+    let mine: Vec<&Row> = rows.iter().filter(|r| Group::of(&r.episode) == *group).collect();
     let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
     let cause = |c: FallCause| mine.iter().filter(|r| r.fall.is_some_and(|f| f.cause == c)).count();
     let mut rmse: Vec<f64> = mine.iter().filter_map(|r| r.tracking.map(|t| t.speed_rmse)).collect();

@@ -75,6 +75,8 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         goal: 1.0,
         speed: 0.5,
         time_limit: 4.0,
+        randomization: false,
+        payload: 0.0,
     };
     let row = |seed| rpl_eval::Row {
         id: ep(seed).id(),
@@ -190,6 +192,8 @@ fn each_way_an_episode_ends_is_reported_as_such() {
         goal: 3.0,
         speed,
         time_limit,
+        randomization: false,
+        payload: 0.0,
     };
     let run = |e: Episode| run_episode(&e, &dir, "test").expect("episode");
     // FALCON (blind) on stairs of 0.16 m risers: it walks into the first riser and falls; the
@@ -213,4 +217,40 @@ fn each_way_an_episode_ends_is_reported_as_such() {
     assert_eq!((slow.outcome, slow.fall), (Outcome::Timeout, None), "{slow:?}");
     let t = slow.tracking.expect("it walked for 3 s");
     assert!((t.speed_mean - 0.2).abs() < 0.1 && t.speed_rmse < 0.2, "{t:?}");
+}
+
+#[test]
+fn randomized_episodes_differ_by_seed_and_replay_by_seed() {
+    let dir = tmp("dr");
+    let ep = |seed, randomization, payload| Episode {
+        profile: profile(),
+        family: "slope_up".into(),
+        level: 0.25,
+        seed,
+        direction: Direction::Forward,
+        goal: 1.0,
+        speed: 0.5,
+        time_limit: 4.0,
+        randomization,
+        payload,
+    };
+    // Off, the new fields are not in the episode's JSON: the ids of earlier sweeps hold.
+    let plain = serde_json::to_string(&ep(0, false, 0.0)).expect("json");
+    assert!(!plain.contains("randomization") && !plain.contains("payload"), "{plain}");
+    assert_eq!(ep(0, false, 0.0).sim_sets().len(), 1, "the terrain only");
+    let sets = ep(3, true, 2.0).sim_sets();
+    assert!(sets[1].contains("seed: 3") && sets[1].contains("friction: [0.5, 1.25]"), "{sets:?}");
+    assert!(sets[1].contains(&format!("hand_force_z: [{f}, {f}]", f = 2.0 * 9.80665 / 2.0)));
+    let run = |e: Episode| run_episode(&e, &dir, "test").expect("episode");
+    // The pyramid slope has no random parameters: without randomization seeds are copies.
+    let (a, b) = (run(ep(0, false, 0.0)), run(ep(1, false, 0.0)));
+    assert_eq!((a.dist, a.tracking), (b.dist, b.tracking), "no randomization: the same walk");
+    // With it, each seed is another robot (friction, masses, COM, delay), and the same seed
+    // replays bit for bit.
+    let (c, d) = (run(ep(0, true, 0.0)), run(ep(1, true, 0.0)));
+    assert_ne!((c.dist, c.tracking), (d.dist, d.tracking), "two seeds, two robots");
+    assert_eq!(run(ep(1, true, 0.0)), d, "the same seed, the same row");
+    // A 2 kg payload on the hands changes the walk too.
+    let e = run(ep(0, false, 2.0));
+    assert_ne!((e.dist, e.tracking), (a.dist, a.tracking), "the payload acts");
 }
