@@ -162,16 +162,10 @@ def wait_recorded(path, want: dict, timeout=60) -> dict:
 STATE_WATCHDOG_S = 0.05
 
 
-def host_stall(summary: dict):
-    """The evidence, if a real-time run's failure was the host's rather than the stack's; else
-    None. It is when the bridge damped on a stale robot state while the run's own timing shows a
-    control-path process held for more than half the state watchdog: the sim's LowState and its
-    /clock reach the bridge on separate streams, so a host that holds one of them that long makes
-    sim time pass with no state, and damping is then the bridge's correct answer. (Seen once on a
-    shared CI host: state->LowCmd p99 61 ms, policy jitter p99 57 ms; on this 2-core machine
-    under `stress-ng --cpu 8` the worst was 32 ms with no damping.)"""
-    if "robot state stale" not in (summary.get("failure") or ""):
-        return None
+def stall_evidence(summary: dict):
+    """What a run's own timing says about the host: a text if a control-path process was held for
+    more than half the bridge's state watchdog (policy jitter p99 or the slowest state->LowCmd),
+    else None."""
     t = summary.get("timing") or {}
     worst = max(t.get("policy_jitter_p99_ms", 0.0), (t.get("state_to_lowcmd_ms") or {}).get("max", 0.0))
     if worst <= 1000 * STATE_WATCHDOG_S / 2:
@@ -179,14 +173,32 @@ def host_stall(summary: dict):
     return f"control path held {worst:.0f} ms (watchdog {1000 * STATE_WATCHDOG_S:.0f} ms)"
 
 
-def realtime_attempts(run, attempts=3):
+# The bridge's watchdogs, as its failure reasons name them: what a held host trips.
+WATCHDOG_FAILURES = ("robot state stale", "policy targets stale")
+
+
+def host_stall(summary: dict):
+    """The evidence, if a real-time run's failure was the host's rather than the stack's; else
+    None. It is when the bridge damped on one of its watchdogs (a stale robot state or stale
+    policy targets) while the run's own timing shows a control-path process held for more than
+    half the state watchdog: the sim's LowState and its /clock reach the bridge on separate
+    streams, so a host that holds one of them that long makes sim time pass with no state (or no
+    targets), and damping is then the bridge's correct answer. (Seen on a shared CI host: state->
+    LowCmd p99 61-97 ms, policy jitter p99 57-95 ms; on this 2-core machine under `stress-ng --cpu
+    8` the worst was 32 ms with no damping.)"""
+    if not any(w in (summary.get("failure") or "") for w in WATCHDOG_FAILURES):
+        return None
+    return stall_evidence(summary)
+
+
+def realtime_attempts(run, attempts=3, stalled=host_stall):
     """Runs `run(k)` (a real-time run, attempt k; returns a tuple whose [1] is its summary) until
-    one is not a host stall, and returns that result. A host that stalls every attempt fails the
-    test naming the evidence."""
+    one is not a host stall (`stalled(summary)` gives no evidence), and returns that result. A
+    host that stalls every attempt fails the test naming the evidence."""
     stalls = []
     for k in range(attempts):
         result = run(k)
-        stall = host_stall(result[1])
+        stall = stalled(result[1])
         if stall is None:
             return result
         stalls.append(stall)

@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
-from conftest import REPO, bin_dir, echo_to_file, next_domain, release_bin_dir, stop_echo
+from conftest import REPO, bin_dir, echo_to_file, next_domain, realtime_attempts, release_bin_dir, stop_echo
 from test_launch import launch_cmd
 from test_teleop import start_states
 
@@ -134,29 +134,33 @@ def test_the_fake_headset_walks_the_falcon_g1_in_the_sim_for_20_s(tmp_path):
     """Closed loop: falcon_sim_avp in real time, the fake headset enabling, walking forward and
     turning by gesture with the arms following the hands; no fall, and the run records the
     teleop topics."""
-    port = free_port()
-    head = peer(port, "walk", open(tmp_path / "peer.log", "w+"))
-    run_dir = tmp_path / "run"
-    bins = release_bin_dir()
-    cmd = launch_cmd(run_dir, "--profile", "falcon_sim_avp", "--realtime", "--duration", "24",
-                     "--set", f"teleop:avp.address=http://127.0.0.1:{port}", bins=bins)
-    out = open(tmp_path / "launch.log", "w+")
-    p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while "sim ready" not in (tmp_path / "launch.log").read_text():
-            assert p.poll() is None and time.monotonic() < deadline, (tmp_path / "launch.log").read_text()[-3000:]
-            time.sleep(0.1)
-        head.stdin.write("go\n")
-        head.stdin.flush()
-        assert p.wait(timeout=200) == 0, (tmp_path / "launch.log").read_text()[-3000:]
-    finally:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            p.wait(timeout=60)
-        head.kill()
-        head.wait()
-    summary = json.loads((run_dir / "summary.json").read_text())
+    def attempt(k):
+        port = free_port()
+        head = peer(port, "walk", open(tmp_path / f"peer-{k}.log", "w+"))
+        run_dir = tmp_path / f"run-{k}"
+        log = tmp_path / f"launch-{k}.log"
+        cmd = launch_cmd(run_dir, "--profile", "falcon_sim_avp", "--realtime", "--duration", "24",
+                         "--set", f"teleop:avp.address=http://127.0.0.1:{port}", bins=release_bin_dir())
+        out = open(log, "w+")
+        p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 120
+            while "sim ready" not in log.read_text():
+                assert p.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+                time.sleep(0.1)
+            head.stdin.write("go\n")
+            head.stdin.flush()
+            code = p.wait(timeout=200)
+        finally:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                p.wait(timeout=60)
+            head.kill()
+            head.wait()
+        return code, json.loads((run_dir / "summary.json").read_text()), log.read_text(), run_dir
+
+    code, summary, log, run_dir = realtime_attempts(attempt)
+    assert code == 0, log[-3000:]
     assert summary["outcome"] == "completed" and not summary["fell"], summary
     motion = summary["motion"]
     assert motion["path"] > 4.0, f"walked by gesture: {motion}"

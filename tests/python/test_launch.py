@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REPO, bin_dir, next_domain, realtime_attempts, release_bin_dir
+from conftest import REPO, bin_dir, next_domain, realtime_attempts, release_bin_dir, stall_evidence
 
 ASSETS = Path(os.environ.get("RPL_ASSETS", REPO.parent / "shared" / "assets"))
 FALCON_REF = ASSETS / "reference" / "falcon"
@@ -185,12 +185,19 @@ def test_realtime_runs_do_not_fall_and_report_timing(case, tmp_root):
 
 
 def _wait_rows(run_dir, rows, proc, timeout=120):
+    assert _rows_or_end(run_dir, rows, proc, timeout), "the launcher ended early"
+
+
+def _rows_or_end(run_dir, rows, proc, timeout=120):
+    """True once the trajectory has more than `rows` rows, False if the launcher ended first;
+    fails after `timeout` s."""
     path = Path(run_dir) / "trajectory.csv"
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        assert proc.poll() is None, "the launcher ended early"
         if path.exists() and path.read_text().count("\n") > rows:
-            return
+            return True
+        if proc.poll() is not None:
+            return False
         time.sleep(0.1)
     pytest.fail(f"fewer than {rows} rows in {timeout} s")
 
@@ -313,36 +320,48 @@ def test_bad_options_are_named(tmp_root):
                                            ("falcon_robot_remote", ["recorder", "teleop", "policy", "bridge"])])
 def test_robot_profile_ends_through_damping(tmp_root, profile, nodes):
     """The robot graphs (policy + bridge, wall clock, no sim node of its own; with the remote's
-    teleop or without a command source) against the sim standing in for the G1: a user's Ctrl-C
-    ends the run through bridge damping, not by cutting the LowCmd stream."""
-    domain = next_domain()
-    net = ["--network", "loopback", "--domain-id", str(domain)]
-    robot = subprocess.Popen([str(bin_dir() / "rpl-sim"), "--config", str(REPO / "config/sim/falcon_g1_29dof.yaml"),
-                              *net, "--set", "sim.mode=realtime"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
-    run_dir = tmp_root / profile
-    log = open(tmp_root / f"{profile}.stderr", "w+")
-    cmd = [str(bin_dir() / "rpl-launch"), "--run-dir", str(run_dir), "--bin-dir", str(bin_dir()),
-           "--profile", profile, *net]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
-    try:
-        end = time.monotonic() + 60
-        while time.monotonic() < end:
-            log.seek(0)
-            if "bridge ready" in log.read():
-                break
-            assert p.poll() is None, "the launcher ended early"
-            time.sleep(0.1)
-        time.sleep(2.0)
-        p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=60)
-    finally:
-        for q in (p, robot):
-            if q.poll() is None:
-                q.kill()
-                q.wait()
-    assert p.returncode == 0, out
-    summary = json.loads((run_dir / "summary.json").read_text())
+    teleop or without a command source) against the sim standing in for the G1 (release
+    binaries, as the robot runs them): a user's Ctrl-C ends the run through bridge damping, not
+    by cutting the LowCmd stream. A run with LowState gaps whose timing shows the host held the
+    control path is run again (conftest.realtime_attempts)."""
+
+    def attempt(k):
+        bins = release_bin_dir()
+        domain = next_domain()
+        net = ["--network", "loopback", "--domain-id", str(domain)]
+        robot = subprocess.Popen([str(bins / "rpl-sim"), "--config", str(REPO / "config/sim/falcon_g1_29dof.yaml"),
+                                  *net, "--set", "sim.mode=realtime"], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        run_dir = tmp_root / f"{profile}-{k}"
+        log = open(tmp_root / f"{profile}-{k}.stderr", "w+")
+        cmd = [str(bins / "rpl-launch"), "--run-dir", str(run_dir), "--bin-dir", str(bins),
+               "--profile", profile, *net]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+        try:
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                log.seek(0)
+                if "bridge ready" in log.read():
+                    break
+                assert p.poll() is None, "the launcher ended early"
+                time.sleep(0.1)
+            time.sleep(2.0)
+            p.send_signal(signal.SIGINT)
+            out, _ = p.communicate(timeout=60)
+        finally:
+            for q in (p, robot):
+                if q.poll() is None:
+                    q.kill()
+                    q.wait()
+        return p.returncode, json.loads((run_dir / "summary.json").read_text()), out
+
+    def gaps_on_a_held_host(summary):
+        if summary["dropped"]["monitor_lowstate_gaps"] < 5:
+            return None
+        return stall_evidence(summary)
+
+    code, summary, out = realtime_attempts(attempt, stalled=gaps_on_a_held_host)
+    assert code == 0, out
     assert summary["target"] == "robot" and summary["outcome"] == "completed", summary
     assert summary["safe_state"] == "bridge damping (damp requested: rpl-launch: stopped by the user)"
     assert summary["control_steps"] > 20, "the policy ran on the robot's state"

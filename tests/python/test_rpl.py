@@ -23,7 +23,7 @@ import pytest
 import rpl_contract as contract
 from conftest import REPO, realtime_attempts, release_bin_dir
 from test_depth import read
-from test_launch import _wait_pids, _wait_rows, launch, launch_cmd
+from test_launch import _rows_or_end, _wait_pids, launch, launch_cmd
 
 STUDENT = "rpl_holosoma_model_19999.onnx"
 
@@ -147,8 +147,10 @@ def test_stopping_the_depth_mid_walk_puts_the_bridge_in_damping(fixtures, tmp_pa
         try:
             pids = _wait_pids(log, p, count=6)
             depth_pid = pids["depth"]
-            _wait_rows(run_dir, 150, p)  # 3 s of sim (a row per policy step): past the stance, walking
-            os.kill(depth_pid, signal.SIGSTOP)
+            # 3 s of sim (a row per policy step): past the stance, walking. A run that ends first
+            # (a host stall damps the bridge) gives its summary to realtime_attempts.
+            if _rows_or_end(run_dir, 150, p):
+                os.kill(depth_pid, signal.SIGSTOP)
             p.communicate(timeout=60)
         finally:
             if depth_pid is not None:
