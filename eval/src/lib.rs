@@ -13,7 +13,7 @@
 //! An episode may add the paper's domain randomization (the sim's `randomization`, sampled
 //! from the episode's seed) and a payload on the hands. The `rpl-eval` binary runs sweeps on
 //! worker processes or on a Ray cluster (`eval/ray/rpl_eval_ray.py`). What it does not do
-//! (yet): the RPL course's forward/backward table, foot-edge contacts, torque ratios, plots.
+//! (yet): the RPL course's forward/backward table, foot-edge contacts, plots.
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -390,6 +390,17 @@ pub struct Tracking {
     pub lateral_max: f64,
 }
 
+/// The motors' torques over an episode, from the sim.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Torque {
+    /// The largest |torque| / limit of any motor (1: at its limit, where the sim clamps).
+    pub peak_ratio: f64,
+    /// The joint that had it.
+    pub joint: String,
+    /// Sim time (s) with some motor at its limit.
+    pub saturated_time: f64,
+}
+
 /// One episode's result. Equal inputs give equal rows (no wall time in it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
@@ -420,6 +431,8 @@ pub struct Row {
     pub dist: f64,
     /// Command tracking (`None` if the walk lasted under a window past the settling second).
     pub tracking: Option<Tracking>,
+    /// Motor torques (`None` if the sim reported none).
+    pub torque: Option<Torque>,
     /// Sim time the run lasted (s).
     pub sim_time: f64,
 }
@@ -539,6 +552,15 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         progress: ep.direction.sign() * x,
         dist: o.motion.dist,
         tracking: tracking(&run.trajectory, walk_from, walk_to, ep.direction.sign(), ep.speed),
+        torque: run.torque_peak.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(
+            |(m, &peak_ratio)| Torque {
+                peak_ratio,
+                joint: rpl_g1::JOINTS
+                    .get(m)
+                    .map_or_else(|| format!("motor {m}"), |j| j.to_string()),
+                saturated_time: run.torque_saturated,
+            },
+        ),
         sim_time: run.sim_time,
     })
 }
@@ -752,9 +774,16 @@ fn outcomes(rows: &[Row], group: &Group) -> String {
     let mut rmse: Vec<f64> = mine.iter().filter_map(|r| r.tracking.map(|t| t.speed_rmse)).collect();
     rmse.sort_by(f64::total_cmp);
     let median = rmse.get(rmse.len() / 2).map_or("-".into(), |m| format!("{m:.3} m/s"));
+    let mut peak: Vec<f64> =
+        mine.iter().filter_map(|r| r.torque.as_ref().map(|t| t.peak_ratio)).collect();
+    peak.sort_by(f64::total_cmp);
+    let at_limit =
+        mine.iter().filter(|r| r.torque.as_ref().is_some_and(|t| t.saturated_time > 0.0)).count();
+    let peak = peak.get(peak.len() / 2).map_or("-".into(), |m| format!("{m:.2}"));
     format!(
         "Outcomes: {} success, {} fall ({} height, {} tilt, {} monitor), {} timeout, {} safety \
-         stop, {} no verdict; median speed RMSE while walking {median}.",
+         stop, {} no verdict; median speed RMSE while walking {median}; median peak torque / \
+         limit {peak}, {at_limit} episode(s) at a torque limit.",
         count(Outcome::Success),
         count(Outcome::Fall),
         cause(FallCause::Height),

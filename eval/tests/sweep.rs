@@ -92,6 +92,7 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         progress: 1.0,
         dist: 1.0,
         tracking: None,
+        torque: None,
         sim_time: 5.0,
     };
     let path = dir.join("results.jsonl");
@@ -215,6 +216,11 @@ fn each_way_an_episode_ends_is_reported_as_such() {
     // Too slow for the goal: standing, short of it, when the time runs out.
     let slow = run(ep("falcon_sim", "flat", 0.0, 0.2, 3.0));
     assert_eq!((slow.outcome, slow.fall), (Outcome::Timeout, None), "{slow:?}");
+    // Torques: a slow walk on flat ground stays within the limits; the stairs' fall does not.
+    let calm = slow.torque.as_ref().expect("torques");
+    assert!(calm.peak_ratio > 0.05 && calm.peak_ratio < 1.0, "{calm:?}");
+    let hard = stairs.torque.as_ref().expect("torques");
+    assert!(hard.peak_ratio > calm.peak_ratio, "{hard:?} vs {calm:?}");
     let t = slow.tracking.expect("it walked for 3 s");
     assert!((t.speed_mean - 0.2).abs() < 0.1 && t.speed_rmse < 0.2, "{t:?}");
 }

@@ -284,6 +284,10 @@ pub struct GraphRun {
     pub samples: u64,
     /// The sim loop's counts.
     pub sim: LoopStats,
+    /// Per motor (motor order), the largest |torque| / its limit over the run (1: at the limit).
+    pub torque_peak: Vec<f64>,
+    /// Sim time (s) with some motor at its torque limit.
+    pub torque_saturated: f64,
     /// The bridge's lockstep waits that ran out.
     pub bridge_timeouts: u64,
     /// The trajectory (the launcher's `trajectory.csv`), header first.
@@ -654,6 +658,8 @@ impl InProcess {
             steps,
             samples: self.bus.published(),
             sim: LoopStats::default(),
+            torque_peak: Vec::new(),
+            torque_saturated: 0.0,
             bridge_timeouts: 0,
             trajectory: Vec::new(),
             observed: Observed::default(),
@@ -666,7 +672,10 @@ impl InProcess {
         for n in &mut self.nodes {
             match &mut n.kind {
                 NodeKind::Sim(s) => {
-                    run.sim_time = s.sim().world().time();
+                    let w = s.sim().world();
+                    run.sim_time = w.time();
+                    run.torque_peak = w.peak_torque_ratio().to_vec();
+                    run.torque_saturated = w.saturated_steps() as f64 * s.sim().config().timestep;
                     run.sim = s.stats();
                 }
                 NodeKind::Bridge(b) => run.bridge_timeouts = b.lockstep_timeouts(),

@@ -104,6 +104,10 @@ pub struct World {
     tau: [f64; NUM_MOTORS],
     targets: [PdTarget; NUM_MOTORS],
     step: u64,
+    /// Per motor, the largest |torque| / its limit since the reset.
+    peak_ratio: [f64; NUM_MOTORS],
+    /// Steps with some motor at its torque limit since the reset.
+    saturated_steps: u64,
     terrain: Option<Terrain>,
     sample: EpisodeSample,
 }
@@ -274,6 +278,8 @@ impl World {
             tau: [0.0; NUM_MOTORS],
             targets: [PdTarget::default(); NUM_MOTORS],
             step: 0,
+            peak_ratio: [0.0; NUM_MOTORS],
+            saturated_steps: 0,
             terrain,
             sample: EpisodeSample::nominal(),
         };
@@ -302,6 +308,19 @@ impl World {
         self.sample = sample;
         self.tau = [0.0; NUM_MOTORS];
         self.step = 0;
+        self.peak_ratio = [0.0; NUM_MOTORS];
+        self.saturated_steps = 0;
+    }
+
+    /// Per motor (motor order), the largest |torque| / its limit on that side since the reset:
+    /// 1 means the motor hit its limit (the sim clamps the motor law there).
+    pub fn peak_torque_ratio(&self) -> &[f64] {
+        &self.peak_ratio[..self.motors.len()]
+    }
+
+    /// Physics steps since the reset with some motor at its torque limit.
+    pub fn saturated_steps(&self) -> u64 {
+        self.saturated_steps
     }
 
     /// The episode's sampled values.
@@ -336,9 +355,18 @@ impl World {
     fn step_inner(&mut self) {
         let qpos = self.data.qpos();
         let qvel = self.data.qvel();
+        let mut saturated = false;
         for (i, m) in self.motors.iter().enumerate() {
-            self.tau[i] = motor_torque(&self.targets[i], qpos[m.qpos], qvel[m.dof], m.limit);
+            let tau = motor_torque(&self.targets[i], qpos[m.qpos], qvel[m.dof], m.limit);
+            self.tau[i] = tau;
+            let bound = if tau >= 0.0 { m.limit.1 } else { -m.limit.0 };
+            if bound > 0.0 {
+                let r = tau.abs() / bound;
+                self.peak_ratio[i] = self.peak_ratio[i].max(r);
+                saturated |= r >= 1.0 - 1e-12;
+            }
         }
+        self.saturated_steps += u64::from(saturated);
         let ctrl = self.data.ctrl_mut();
         for a in &self.idle_actuators {
             ctrl[*a] = 0.0;
