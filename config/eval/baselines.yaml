@@ -1,7 +1,8 @@
 # The blind baselines over the paper's terrain families: FALCON 29-DoF, FALCON's decoupled
 # dec_loco, and unitree_rl_gym's 12-DoF LSTM, each on 5 levels x 10 seeds, walking 3 m forward
-# and 3 m backward from the centre of the 8 m pyramid tile at 0.5 m/s. This is the table the
-# perceptive policies must beat (README, "Evaluate a policy"):
+# and 3 m backward from the centre of the 8 m pyramid tile at 0.5 m/s, under the paper's domain
+# randomization (each seed another robot). This is the table the perceptive policies must beat
+# (README, "Evaluate a policy"):
 #   rpl-eval --sweep baselines --out runs/eval-baselines
 sweep:
   name: baselines
@@ -13,3 +14,4 @@ sweep:
   goal: 3.0          # m from the start
   speed: 0.5         # m/s
   time_limit: 12.0   # s of walking after 1 s of stance
+  randomization: true
