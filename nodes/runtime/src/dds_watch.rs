@@ -26,6 +26,9 @@ const PERIOD: Duration = Duration::from_millis(100);
 /// The thread names RustDDS gives (as the kernel keeps them: 15 bytes).
 const PREFIX: &str = "RustDDS ";
 
+/// The threads of one RustDDS participant: its event loop and its discovery.
+const THREADS: usize = 2;
+
 /// RustDDS's threads of this process: (task folder, name).
 fn dds_threads() -> Vec<(PathBuf, String)> {
     let Ok(dir) = std::fs::read_dir("/proc/self/task") else { return Vec::new() };
@@ -48,8 +51,16 @@ pub(crate) fn while_creating<T>(
     let _one = CREATING.lock().unwrap_or_else(|e| e.into_inner());
     let before = dds_threads();
     let made = create()?;
-    let new = dds_threads().into_iter().filter(|t| !before.contains(t)).collect();
-    Ok((made, new))
+    // A thread takes its name as it starts running, which may be just after `create` returned:
+    // look until both of a participant's threads (event loop, discovery) are there, or 0.5 s.
+    let until = std::time::Instant::now() + Duration::from_millis(500);
+    loop {
+        let new: Vec<_> = dds_threads().into_iter().filter(|t| !before.contains(t)).collect();
+        if new.len() >= THREADS || std::time::Instant::now() >= until {
+            return Ok((made, new));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 /// The running watch.
@@ -144,12 +155,16 @@ mod tests {
         drop(dir);
         // A stand-in for RustDDS's event loop: a thread of that name that ends by itself.
         let (go, wait) = std::sync::mpsc::channel::<()>();
+        let (up, started) = std::sync::mpsc::channel::<()>();
         let t = std::thread::Builder::new()
             .name("RustDDS standin".into())
             .spawn(move || {
+                // The thread names itself as it starts: say so once it runs.
+                let _ = up.send(());
                 let _ = wait.recv();
             })
             .expect("thread");
+        started.recv().expect("the stand-in runs");
         let (_, threads) = while_creating(|| Ok(())).expect("snapshot");
         assert!(threads.is_empty(), "nothing was created");
         // Only the stand-in: other tests of this process may have participants of their own.
