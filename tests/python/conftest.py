@@ -191,10 +191,12 @@ def host_stall(summary: dict):
     return stall_evidence(summary)
 
 
-def realtime_attempts(run, attempts=3, stalled=host_stall):
+def realtime_attempts(run, attempts=3, stalled=host_stall, skip_if_held=None):
     """Runs `run(k)` (a real-time run, attempt k; returns a tuple whose [1] is its summary) until
     one is not a host stall (`stalled(summary)` gives no evidence), and returns that result. A
-    host that stalls every attempt fails the test naming the evidence."""
+    host that stalls every attempt fails the test naming the evidence, or, for a graph known to
+    need more than a loaded 2-core host has, skips it with `skip_if_held` (why, and where its
+    logic is tested without real time) and the evidence."""
     stalls = []
     for k in range(attempts):
         result = run(k)
@@ -203,6 +205,8 @@ def realtime_attempts(run, attempts=3, stalled=host_stall):
             return result
         stalls.append(stall)
         print(f"real-time attempt {k + 1}: the host stalled ({stall}); running again")
+    if skip_if_held:
+        pytest.skip(f"{skip_if_held}; the host stalled all {attempts} runs: {stalls}")
     pytest.fail(f"all {attempts} real-time runs ended on a host stall: {stalls}")
 
 

@@ -164,7 +164,13 @@ def test_stopping_the_depth_mid_walk_puts_the_bridge_in_damping(fixtures, tmp_pa
         log.seek(0)
         return log.read(), json.loads((run_dir / "summary.json").read_text())
 
-    err, summary = realtime_attempts(attempt)
+    # The heaviest real-time graph (the student, two ray-cast cameras, depth preprocessing):
+    # on a shared 2-core CI host it was held past the watchdog three times in a row (339, 93,
+    # 56 ms). The stale-depth rule itself is tested on the virtual clock in
+    # nodes/policy/tests/loop.rs.
+    err, summary = realtime_attempts(
+        attempt, skip_if_held="the RPL graph needs a host that keeps real time "
+                              "(the stale-depth rule is tested in-process: nodes/policy/tests/loop.rs)")
     assert summary["outcome"] == "failed", (summary["failure"], err[-3000:])
     assert "perception stale" in summary["failure"], summary["failure"]
     assert summary["bridge"]["state"] == "DAMPING", summary["bridge"]
