@@ -12,8 +12,14 @@
 //!
 //! An episode may add the paper's domain randomization (the sim's `randomization`, sampled
 //! from the episode's seed) and a payload on the hands. The `rpl-eval` binary runs sweeps on
-//! worker processes or on a Ray cluster (`eval/ray/rpl_eval_ray.py`). What it does not do
-//! (yet): the RPL course's forward/backward table, foot-edge contacts, plots.
+//! worker processes or on a Ray cluster (`eval/ray/rpl_eval_ray.py`).
+//!
+//! The family `rpl_course` is RPL's sim-to-sim course with its own legs (the sweep's goal,
+//! levels and time limit do not apply): forward is the released check (from the spawn up the
+//! stairs, over the stones to the far-left platform), backward the way back (from the far-left
+//! platform, facing +x, to the floor before the stairs); [`report`] gives its "Forward /
+//! Backward N/n" table, the paper's layout. [`summary`] is the report as JSON, [`compare`] puts
+//! several policies side by side. What it does not do (yet): foot-edge contacts, plots.
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -26,6 +32,7 @@ use std::{
 use rpl_graph::{GraphOptions, InProcess};
 use rpl_runtime::config::{KeyError, Validate};
 pub use rpl_scenario::course::Direction;
+use rpl_sim::config::RandomizationConfig;
 use serde::{Deserialize, Serialize};
 
 /// Why an evaluation could not go on.
@@ -113,38 +120,72 @@ impl Episode {
         format!("{{family: {}, level: {}, seed: {}}}", self.family, self.level, self.seed)
     }
 
-    /// The sim's `sim:` settings of this episode: the terrain, and the randomization and
-    /// payload when on (the sim's two hand bodies share the payload's weight). With the
-    /// scenario file they re-run the episode alone (`rpl-graph --set 'sim:...'`).
-    pub fn sim_sets(&self) -> Vec<String> {
+    /// Whether this is an episode of RPL's course ([`RPL_COURSE`]).
+    pub fn is_course(&self) -> bool {
+        self.family == RPL_COURSE
+    }
+
+    /// The course leg of a course episode.
+    pub fn course_leg(&self) -> Option<CourseLeg> {
+        self.is_course().then_some(match self.direction {
+            Direction::Forward => COURSE_FORWARD,
+            Direction::Backward => COURSE_BACKWARD,
+        })
+    }
+
+    /// The sim's `sim:` settings of this episode: the terrain, the start on the course's far
+    /// platform (a backward course episode: `stand_height` is the pelvis height standing, the
+    /// profile's `monitor.start_height`), and the randomization and payload when on (the sim's
+    /// two hand bodies share the payload's weight). With the scenario file they re-run the
+    /// episode alone (`rpl-graph --set 'sim:...'`).
+    pub fn sim_sets(&self, stand_height: Option<f64>) -> Result<Vec<String>, String> {
         let mut sets = vec![format!("sim.terrain={}", self.terrain())];
+        if let Some(leg) = self.course_leg().filter(|l| l.start_x != 0.0 || l.start_z != 0.0) {
+            let h = stand_height.ok_or_else(|| {
+                format!(
+                    "the {} course starts on a platform: the profile needs `monitor.start_height`",
+                    self.direction.name()
+                )
+            })?;
+            // x and y are relative to the course's spawn, z to its floor.
+            sets.push(format!("sim.initial.base_pos=[{}, 0.0, {}]", leg.start_x, leg.start_z + h));
+        }
         if self.randomization || self.payload > 0.0 {
-            let mut r = format!("{{enabled: true, seed: {}", self.seed);
-            if self.randomization {
-                r.push_str(
-                    ", friction: [0.5, 1.25], link_mass_scale: [0.9, 1.2], base_mass_add: [-1.0, \
-                     3.0], base_com_offset: [[-0.025, 0.025], [-0.05, 0.05], [-0.05, 0.05]], \
-                     control_delay: [0.0, 0.02]",
-                );
-            }
+            let paper = RandomizationConfig::paper(self.seed);
+            let mut r = if self.randomization {
+                paper
+            } else {
+                RandomizationConfig {
+                    enabled: true,
+                    seed: self.seed,
+                    hand_bodies: paper.hand_bodies,
+                    ..RandomizationConfig::default()
+                }
+            };
             if self.payload > 0.0 {
                 let f = self.payload * G / 2.0;
-                r.push_str(&format!(", hand_force_z: [{f}, {f}]"));
+                r.hand_force_z = Some([f, f]);
             }
-            r.push('}');
+            // JSON is YAML's flow style.
+            let r = serde_json::to_string(&r).map_err(|e| e.to_string())?;
             sets.push(format!("sim.randomization={r}"));
         }
-        sets
+        Ok(sets)
     }
 
     /// The course scenario that walks this episode (an `rpl-scenario` file).
     pub fn scenario_yaml(&self) -> String {
         let sign = self.direction.sign();
+        // A course episode: the course's leg, line and time; else `goal` m from the start.
+        let (line_y, stop, goal) = match self.course_leg() {
+            Some(l) => (COURSE_LINE_Y, l.stop_x, l.success_x),
+            None => (0.0, sign * (self.goal + 0.1), sign * self.goal),
+        };
         format!(
             "# rpl-eval episode {id}\n\
              scenario:\n  name: eval_{family}_{level}_{seed}_{dir}\n  period: 0.02\n  course:\n    \
              terrain: {terrain}\n    speed: {speed}\n    start_delay: {delay}\n    pause: 0.0\n    \
-             check_period: 0.2\n    fall_height: 0.45\n    heading: {{line_y: 0.0}}\n    legs:\n      \
+             check_period: 0.2\n    fall_height: 0.45\n    heading: {{line_y: {line_y:?}}}\n    legs:\n      \
              - {{direction: {dir}, stop_x: {stop}, success_x: {goal}, time_limit: {limit}}}\n",
             id = self.id(),
             family = self.family,
@@ -153,8 +194,6 @@ impl Episode {
             dir = self.direction.name(),
             terrain = self.terrain(),
             speed = self.speed,
-            stop = sign * (self.goal + 0.1),
-            goal = sign * self.goal,
             limit = self.time_limit,
             delay = COURSE_START_DELAY,
         )
@@ -163,6 +202,36 @@ impl Episode {
 
 /// Seconds of stance before an episode's walk command.
 const COURSE_START_DELAY: f64 = 1.0;
+
+/// The family name of RPL's sim-to-sim course.
+pub const RPL_COURSE: &str = "rpl_course";
+
+/// One crossing of the RPL course, in the course's world x (the released spawn is (0, -2)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CourseLeg {
+    /// Pelvis x at the start (m).
+    pub start_x: f64,
+    /// Height of the surface the robot starts on (m).
+    pub start_z: f64,
+    /// PASS once the pelvis got beyond this x.
+    pub success_x: f64,
+    /// Zero velocity beyond this x.
+    pub stop_x: f64,
+}
+
+/// Forward: closed_loop_check.py (contract §8.3): from the spawn on the floor, facing +x, up
+/// the stairs and over the stones; PASS past x 5.8 (the far-left platform), stop past 5.9.
+pub const COURSE_FORWARD: CourseLeg =
+    CourseLeg { start_x: 0.0, start_z: 0.0, success_x: 5.8, stop_x: 5.9 };
+/// Backward: the way back of config/scenarios/rpl_course.yaml, walking backward (facing +x)
+/// from x 6.2 on the far-left platform (top 0.75 m) over the stones and down the stairs; PASS
+/// past x 0.5 (the floor before the stairs), stop past 0.3.
+pub const COURSE_BACKWARD: CourseLeg =
+    CourseLeg { start_x: 6.2, start_z: 0.75, success_x: 0.5, stop_x: 0.3 };
+/// The released check's walking time (s).
+pub const COURSE_TIME_LIMIT: f64 = 25.0;
+/// The course's line for the heading hold (world y).
+const COURSE_LINE_Y: f64 = -2.0;
 
 /// Levels: a list, or `{from, to, steps}` (inclusive, evenly spaced).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -280,10 +349,10 @@ impl Validate for SweepFile {
             if serde_yaml_ng::from_str::<rpl_terrain::TerrainSpec>(&yaml).is_err() {
                 return Err(KeyError::new("sweep.families", format!("unknown family `{f}`")));
             }
-            if f == "rpl_course" || f == "course" {
+            if f == "course" {
                 return Err(KeyError::new(
                     "sweep.families",
-                    format!("`{f}` has its own legs: run its course profile (not yet in sweeps)"),
+                    format!("`{f}` is a tour of every family: run its scenario, not a sweep"),
                 ));
             }
         }
@@ -310,16 +379,21 @@ impl Sweep {
         Ok(rpl_runtime::config::load::<SweepFile>(path, overrides)?.sweep)
     }
 
-    /// Every episode, in a fixed order (profile, family, level, direction, payload, seed).
+    /// Every episode, in a fixed order (profile, family, level, direction, payload, seed). An
+    /// [`RPL_COURSE`] episode has level 0, the course leg's length as its goal and the released
+    /// check's 25 s.
     pub fn episodes(&self) -> Vec<Episode> {
         let mut out = Vec::new();
         for profile in &self.profiles {
             for family in &self.families {
-                for level in self.levels.values() {
+                // The course has no levels, and its own legs and time.
+                let course = family == RPL_COURSE;
+                let levels = if course { vec![0.0] } else { self.levels.values() };
+                for level in levels {
                     for &direction in &self.directions {
                         for &payload in &self.payloads {
                             for seed in 0..self.seeds {
-                                out.push(Episode {
+                                let mut e = Episode {
                                     profile: profile.clone(),
                                     family: family.clone(),
                                     level,
@@ -330,7 +404,12 @@ impl Sweep {
                                     time_limit: self.time_limit,
                                     randomization: self.randomization,
                                     payload,
-                                });
+                                };
+                                if let Some(l) = e.course_leg() {
+                                    e.goal = (l.success_x - l.start_x).abs();
+                                    e.time_limit = COURSE_TIME_LIMIT;
+                                }
+                                out.push(e);
                             }
                         }
                     }
@@ -386,7 +465,8 @@ pub struct Tracking {
     pub speed_mean: f64,
     /// RMS of (speed along the direction - commanded), over 0.5 s windows (m/s).
     pub speed_rmse: f64,
-    /// Largest |y| of the pelvis (m): the heading hold keeps it on y = 0.
+    /// Largest distance of the pelvis from the heading hold's line (m; y = 0, the course's
+    /// y = -2).
     pub lateral_max: f64,
 }
 
@@ -443,14 +523,15 @@ const TRACKING_SETTLE: f64 = 1.0;
 const TRACKING_WINDOW: f64 = 0.5;
 
 /// Command tracking over the trajectory rows (CSV with `t`, `base_x`, `base_y` columns, header
-/// first; either of the monitor's layouts) from
-/// `from` to `to` (s), walking at `speed` along `sign` x. `None` with under one window of rows.
+/// first; either of the monitor's layouts) from `from` to `to` (s), walking at `speed` along
+/// `sign` x, the heading hold on the line y = `line_y`. `None` with under one window of rows.
 pub fn tracking(
     trajectory: &[String],
     from: f64,
     to: f64,
     sign: f64,
     speed: f64,
+    line_y: f64,
 ) -> Option<Tracking> {
     let header: Vec<&str> = trajectory.first()?.split(',').collect();
     let col = |name| header.iter().position(|h| *h == name);
@@ -481,7 +562,7 @@ pub fn tracking(
     Some(Tracking {
         speed_mean: sign * (last[1] - first[1]) / (last[0] - first[0]),
         speed_rmse: (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
-        lateral_max: pts.iter().map(|p| p[2].abs()).fold(0.0, f64::max),
+        lateral_max: pts.iter().map(|p| (p[2] - line_y).abs()).fold(0.0, f64::max),
     })
 }
 
@@ -493,11 +574,21 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
     let results = |message: String| EvalError::Results { path: scenario.clone(), message };
     std::fs::create_dir_all(out.join("scenarios")).map_err(|e| results(e.to_string()))?;
     std::fs::write(&scenario, ep.scenario_yaml()).map_err(|e| results(e.to_string()))?;
+    let bad_profile = |e: String| EvalError::Profile(ep.profile.clone(), e);
     let profile = rpl_launch::profile::resolve(&ep.profile, "launch")
-        .map_err(|e| EvalError::Profile(ep.profile.clone(), e.to_string()))?;
+        .map_err(|e| bad_profile(e.to_string()))?;
+    let stand = rpl_launch::profile::Profile::load(&profile)
+        .map_err(|e| bad_profile(e.to_string()))?
+        .monitor
+        .start_height;
     let opts = GraphOptions {
         scenario: Some(scenario.clone()),
-        sets: ep.sim_sets().into_iter().map(|v| ("sim".to_string(), v)).collect(),
+        sets: ep
+            .sim_sets(stand)
+            .map_err(bad_profile)?
+            .into_iter()
+            .map(|v| ("sim".to_string(), v))
+            .collect(),
         ..GraphOptions::default()
     };
     let graph_err = |source| EvalError::Graph { id: id.clone(), source };
@@ -534,6 +625,10 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         o.fell_t.filter(|_| o.fell_by == Some("tilt")),
     );
     let walk_from = COURSE_START_DELAY + TRACKING_SETTLE;
+    let (leg, line_y) = match ep.course_leg() {
+        Some(l) => (l, COURSE_LINE_Y),
+        None => (CourseLeg { start_x: 0.0, start_z: 0.0, success_x: 0.0, stop_x: 0.0 }, 0.0),
+    };
     let walk_to = [course.and_then(|c| c.decided_at), fall.map(|f| f.t)]
         .into_iter()
         .flatten()
@@ -549,9 +644,16 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         reason,
         fall,
         failure: run.failure.clone(),
-        progress: ep.direction.sign() * x,
+        progress: if x.is_finite() { ep.direction.sign() * (x - leg.start_x) } else { 0.0 },
         dist: o.motion.dist,
-        tracking: tracking(&run.trajectory, walk_from, walk_to, ep.direction.sign(), ep.speed),
+        tracking: tracking(
+            &run.trajectory,
+            walk_from,
+            walk_to,
+            ep.direction.sign(),
+            ep.speed,
+            line_y,
+        ),
         torque: run.torque_peak.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(
             |(m, &peak_ratio)| Torque {
                 peak_ratio,
@@ -675,65 +777,201 @@ pub fn wilson(k: u64, n: u64) -> (f64, f64) {
     ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
-/// The success table in Markdown: per profile and direction, a row per family and a column per
-/// level: `rate % [lo, hi] (k/n)` with the 95 % Wilson interval.
-pub fn report(title: &str, rows: &[Row]) -> String {
-    /// (successes, episodes) by level (in millionths).
-    type ByLevel = BTreeMap<u64, (u64, u64)>;
-    let mut groups: BTreeMap<Group, BTreeMap<String, ByLevel>> = BTreeMap::new();
-    let mut levels: BTreeSet<u64> = BTreeSet::new();
-    for r in rows {
-        let e = &r.episode;
-        let lk = (e.level * 1e6).round() as u64;
-        levels.insert(lk);
-        let c = groups
-            .entry(Group::of(e))
-            .or_default()
-            .entry(e.family.clone())
-            .or_default()
-            .entry(lk)
-            .or_default();
-        c.0 += u64::from(r.success);
-        c.1 += 1;
-    }
-    let mut s = format!("# {title}\n\n");
-    for (group, fams) in &groups {
-        let _ = writeln!(s, "## {}\n", group.title());
-        let _ = write!(s, "| family |");
-        for l in &levels {
-            let _ = write!(s, " level {} |", *l as f64 / 1e6);
-        }
-        let _ = write!(s, "\n|---|");
-        for _ in &levels {
-            s.push_str("---|");
-        }
-        s.push('\n');
-        for (fam, by_level) in fams {
-            let _ = write!(s, "| {fam} |");
-            for l in &levels {
-                match by_level.get(l) {
-                    Some(&(k, n)) => {
-                        let (lo, hi) = wilson(k, n);
-                        let _ = write!(
-                            s,
-                            " {:.0} % [{:.0}, {:.0}] ({k}/{n}) |",
-                            100.0 * k as f64 / n as f64,
-                            100.0 * lo,
-                            100.0 * hi
-                        );
-                    }
-                    None => s.push_str(" - |"),
-                }
-            }
-            s.push('\n');
-        }
-        s.push('\n');
-        let _ = writeln!(s, "{}\n", outcomes(rows, group));
-    }
-    s
+/// `k` successes of `n` episodes, the rate and its 95 % Wilson interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Rate {
+    /// Successes.
+    pub k: u64,
+    /// Episodes.
+    pub n: u64,
+    /// k / n (0 for no episode).
+    pub rate: f64,
+    /// Lower end of the 95 % Wilson interval.
+    pub lo: f64,
+    /// Upper end.
+    pub hi: f64,
 }
 
-/// A table of the report: one policy, direction, payload and randomization.
+impl Rate {
+    fn of(k: u64, n: u64) -> Rate {
+        let (lo, hi) = wilson(k, n);
+        Rate { k, n, rate: if n == 0 { 0.0 } else { k as f64 / n as f64 }, lo, hi }
+    }
+
+    fn count<'a>(rows: impl IntoIterator<Item = &'a Row>) -> Rate {
+        let (mut k, mut n) = (0, 0);
+        for r in rows {
+            k += u64::from(r.success);
+            n += 1;
+        }
+        Rate::of(k, n)
+    }
+
+    /// `rate % [lo, hi] (k/n)`.
+    fn cell(&self) -> String {
+        format!(
+            "{:.0} % [{:.0}, {:.0}] ({}/{})",
+            100.0 * self.rate,
+            100.0 * self.lo,
+            100.0 * self.hi,
+            self.k,
+            self.n
+        )
+    }
+
+    /// The paper's `k/n`, then the rate and interval.
+    fn course_cell(&self) -> String {
+        format!(
+            "{}/{} ({:.0} % [{:.0}, {:.0}])",
+            self.k,
+            self.n,
+            100.0 * self.rate,
+            100.0 * self.lo,
+            100.0 * self.hi
+        )
+    }
+}
+
+/// One level of a family: its level and rate.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LevelRate {
+    /// Difficulty.
+    pub level: f64,
+    /// Its successes.
+    #[serde(flatten)]
+    pub rate: Rate,
+}
+
+/// How the episodes of a table ended.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outcomes {
+    /// Successes.
+    pub success: usize,
+    /// Falls, all causes.
+    pub fall: usize,
+    /// Falls seen by the course check (height over the surface).
+    pub fall_height: usize,
+    /// Falls seen by the bridge's tilt limit.
+    pub fall_tilt: usize,
+    /// Falls seen by the monitor's tilt test only.
+    pub fall_monitor: usize,
+    /// Short of the goal when the time ran out.
+    pub timeout: usize,
+    /// Stopped by the stack for another reason.
+    pub safety_stop: usize,
+    /// Ended before a verdict.
+    pub no_verdict: usize,
+    /// Median speed RMSE while walking (m/s).
+    pub median_speed_rmse: Option<f64>,
+    /// Median of the episodes' peak torque / limit.
+    pub median_peak_torque: Option<f64>,
+    /// Episodes with some motor at its torque limit.
+    pub at_torque_limit: usize,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
+impl Outcomes {
+    fn of(rows: &[&Row]) -> Outcomes {
+        let count = |o: Outcome| rows.iter().filter(|r| r.outcome == o).count();
+        let cause =
+            |c: FallCause| rows.iter().filter(|r| r.fall.is_some_and(|f| f.cause == c)).count();
+        Outcomes {
+            success: count(Outcome::Success),
+            fall: count(Outcome::Fall),
+            fall_height: cause(FallCause::Height),
+            fall_tilt: cause(FallCause::Tilt),
+            fall_monitor: cause(FallCause::Monitor),
+            timeout: count(Outcome::Timeout),
+            safety_stop: count(Outcome::SafetyStop),
+            no_verdict: count(Outcome::NoVerdict),
+            median_speed_rmse: median(
+                rows.iter().filter_map(|r| r.tracking.map(|t| t.speed_rmse)).collect(),
+            ),
+            median_peak_torque: median(
+                rows.iter().filter_map(|r| r.torque.as_ref().map(|t| t.peak_ratio)).collect(),
+            ),
+            at_torque_limit: rows
+                .iter()
+                .filter(|r| r.torque.as_ref().is_some_and(|t| t.saturated_time > 0.0))
+                .count(),
+        }
+    }
+
+    /// One line: counts per outcome (falls by cause), the median speed error and torque.
+    fn line(&self) -> String {
+        let rmse = self.median_speed_rmse.map_or("-".into(), |m| format!("{m:.3} m/s"));
+        let peak = self.median_peak_torque.map_or("-".into(), |m| format!("{m:.2}"));
+        format!(
+            "Outcomes: {} success, {} fall ({} height, {} tilt, {} monitor), {} timeout, {} safety \
+             stop, {} no verdict; median speed RMSE while walking {rmse}; median peak torque / \
+             limit {peak}, {} episode(s) at a torque limit.",
+            self.success,
+            self.fall,
+            self.fall_height,
+            self.fall_tilt,
+            self.fall_monitor,
+            self.timeout,
+            self.safety_stop,
+            self.no_verdict,
+            self.at_torque_limit,
+        )
+    }
+}
+
+/// One table of the terrain families: a policy, direction, payload and randomization.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FamilyTable {
+    /// Launch profile.
+    pub profile: String,
+    /// Which way.
+    pub direction: Direction,
+    /// Payload (kg).
+    pub payload: f64,
+    /// The paper's domain randomization.
+    pub randomization: bool,
+    /// Per family, its levels in order.
+    pub families: BTreeMap<String, Vec<LevelRate>>,
+    /// How its episodes ended.
+    pub outcomes: Outcomes,
+}
+
+/// One line of the whole-course table: a policy, payload and randomization, both ways.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CourseLine {
+    /// Launch profile.
+    pub profile: String,
+    /// Payload (kg).
+    pub payload: f64,
+    /// The paper's domain randomization.
+    pub randomization: bool,
+    /// Forward crossings (`None`: none run).
+    pub forward: Option<Rate>,
+    /// Backward crossings.
+    pub backward: Option<Rate>,
+    /// How its episodes ended.
+    pub outcomes: Outcomes,
+}
+
+/// A sweep's results, as `summary.json` holds them and [`report`] prints them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// The sweep's name.
+    pub title: String,
+    /// Rows summarised.
+    pub episodes: usize,
+    /// Git revisions the rows ran at.
+    pub revisions: BTreeSet<String>,
+    /// The terrain families' tables.
+    pub tables: Vec<FamilyTable>,
+    /// The whole-course table ([`RPL_COURSE`] episodes).
+    pub course: Vec<CourseLine>,
+}
+
+/// What a table is of: one policy, direction, payload and randomization.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
 struct Group {
     profile: String,
@@ -753,46 +991,267 @@ impl Group {
         }
     }
 
-    fn title(&self) -> String {
-        let mut t = format!("{}, {}", self.profile, self.direction.name());
+    /// The conditions besides the policy: direction (unless `both`), payload, randomization.
+    fn conditions(&self, direction: bool) -> String {
+        let mut t = if direction { self.direction.name().to_string() } else { String::new() };
         if self.payload > 0 {
-            let _ = write!(t, ", payload {} kg", self.payload as f64 / 1e3);
+            if !t.is_empty() {
+                t.push_str(", ");
+            }
+            let _ = write!(t, "payload {} kg", self.payload as f64 / 1e3);
         }
         if self.randomization {
-            t.push_str(", randomized");
+            if !t.is_empty() {
+                t.push_str(", ");
+            }
+            t.push_str("randomized");
         }
         t
     }
 }
 
-/// One line on how the episodes of `group` ended: counts per outcome (falls by cause) and the
-/// median speed error while walking.
-fn outcomes(rows: &[Row], group: &Group) -> String {
-    let mine: Vec<&Row> = rows.iter().filter(|r| Group::of(&r.episode) == *group).collect();
-    let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
-    let cause = |c: FallCause| mine.iter().filter(|r| r.fall.is_some_and(|f| f.cause == c)).count();
-    let mut rmse: Vec<f64> = mine.iter().filter_map(|r| r.tracking.map(|t| t.speed_rmse)).collect();
-    rmse.sort_by(f64::total_cmp);
-    let median = rmse.get(rmse.len() / 2).map_or("-".into(), |m| format!("{m:.3} m/s"));
-    let mut peak: Vec<f64> =
-        mine.iter().filter_map(|r| r.torque.as_ref().map(|t| t.peak_ratio)).collect();
-    peak.sort_by(f64::total_cmp);
-    let at_limit =
-        mine.iter().filter(|r| r.torque.as_ref().is_some_and(|t| t.saturated_time > 0.0)).count();
-    let peak = peak.get(peak.len() / 2).map_or("-".into(), |m| format!("{m:.2}"));
-    format!(
-        "Outcomes: {} success, {} fall ({} height, {} tilt, {} monitor), {} timeout, {} safety \
-         stop, {} no verdict; median speed RMSE while walking {median}; median peak torque / \
-         limit {peak}, {at_limit} episode(s) at a torque limit.",
-        count(Outcome::Success),
-        count(Outcome::Fall),
-        cause(FallCause::Height),
-        cause(FallCause::Tilt),
-        cause(FallCause::Monitor),
-        count(Outcome::Timeout),
-        count(Outcome::SafetyStop),
-        count(Outcome::NoVerdict),
-    )
+/// Levels as keys (millionths), for grouping.
+fn level_key(level: f64) -> u64 {
+    (level * 1e6).round() as u64
+}
+
+/// The summary of `rows` (in any order): a table per policy, direction, payload and
+/// randomization over the terrain families, and the whole-course lines.
+pub fn summary(title: &str, rows: &[Row]) -> Summary {
+    let mut groups: BTreeMap<Group, Vec<&Row>> = BTreeMap::new();
+    let mut course: BTreeMap<Group, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        let g = Group::of(&r.episode);
+        if r.episode.is_course() {
+            // One line for both ways.
+            course.entry(Group { direction: Direction::Forward, ..g }).or_default().push(r);
+        } else {
+            groups.entry(g).or_default().push(r);
+        }
+    }
+    let tables = groups
+        .into_iter()
+        .map(|(g, mine)| {
+            let mut fams: BTreeMap<String, BTreeMap<u64, Vec<&Row>>> = BTreeMap::new();
+            for r in &mine {
+                let e = &r.episode;
+                fams.entry(e.family.clone())
+                    .or_default()
+                    .entry(level_key(e.level))
+                    .or_default()
+                    .push(r);
+            }
+            FamilyTable {
+                profile: g.profile.clone(),
+                direction: g.direction,
+                payload: g.payload as f64 / 1e3,
+                randomization: g.randomization,
+                families: fams
+                    .into_iter()
+                    .map(|(f, levels)| {
+                        let v = levels
+                            .into_iter()
+                            .map(|(l, rs)| LevelRate {
+                                level: l as f64 / 1e6,
+                                rate: Rate::count(rs),
+                            })
+                            .collect();
+                        (f, v)
+                    })
+                    .collect(),
+                outcomes: Outcomes::of(&mine),
+            }
+        })
+        .collect();
+    let course = course
+        .into_iter()
+        .map(|(g, mine)| {
+            let way = |d: Direction| {
+                let rs: Vec<&Row> =
+                    mine.iter().copied().filter(|r| r.episode.direction == d).collect();
+                (!rs.is_empty()).then(|| Rate::count(rs))
+            };
+            CourseLine {
+                profile: g.profile.clone(),
+                payload: g.payload as f64 / 1e3,
+                randomization: g.randomization,
+                forward: way(Direction::Forward),
+                backward: way(Direction::Backward),
+                outcomes: Outcomes::of(&mine),
+            }
+        })
+        .collect();
+    Summary {
+        title: title.to_string(),
+        episodes: rows.len(),
+        revisions: rows.iter().map(|r| r.revision.clone()).collect(),
+        tables,
+        course,
+    }
+}
+
+impl FamilyTable {
+    fn group(&self) -> Group {
+        Group {
+            profile: self.profile.clone(),
+            direction: self.direction,
+            payload: (self.payload * 1e3).round() as u64,
+            randomization: self.randomization,
+        }
+    }
+}
+
+impl CourseLine {
+    fn conditions(&self) -> String {
+        Group {
+            profile: self.profile.clone(),
+            direction: Direction::Forward,
+            payload: (self.payload * 1e3).round() as u64,
+            randomization: self.randomization,
+        }
+        .conditions(false)
+    }
+}
+
+/// The whole-course table: the paper's "Forward / Backward N/n" layout, a line per policy and
+/// conditions.
+fn course_table(s: &mut String, lines: &[CourseLine]) {
+    if lines.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## Whole course ({RPL_COURSE}: forward from the start to the far-left platform, backward \
+         back to the floor)\n"
+    );
+    s.push_str("| policy | conditions | forward | backward |\n|---|---|---|---|\n");
+    let cell = |r: &Option<Rate>| r.as_ref().map_or("-".into(), Rate::course_cell);
+    for l in lines {
+        let c = l.conditions();
+        let c = if c.is_empty() { "-".to_string() } else { c };
+        let _ =
+            writeln!(s, "| {} | {c} | {} | {} |", l.profile, cell(&l.forward), cell(&l.backward));
+    }
+    s.push('\n');
+    for l in lines {
+        let c = l.conditions();
+        let c = if c.is_empty() { String::new() } else { format!(" ({c})") };
+        let _ = writeln!(s, "{}{c}: {}\n", l.profile, l.outcomes.line());
+    }
+}
+
+/// The levels any table has, in order.
+fn all_levels<'a>(tables: impl IntoIterator<Item = &'a FamilyTable>) -> BTreeSet<u64> {
+    tables
+        .into_iter()
+        .flat_map(|t| t.families.values().flatten().map(|l| level_key(l.level)))
+        .collect()
+}
+
+/// The report in Markdown: per profile and direction (and payload, randomization), a row per
+/// family and a column per level: `rate % [lo, hi] (k/n)` with the 95 % Wilson interval, and
+/// a line on how the episodes ended; then the whole-course table.
+pub fn report(title: &str, rows: &[Row]) -> String {
+    let sum = summary(title, rows);
+    let levels = all_levels(&sum.tables);
+    let mut s = format!("# {title}\n\n");
+    for t in &sum.tables {
+        let g = t.group();
+        let _ = writeln!(s, "## {}, {}\n", g.profile, g.conditions(true));
+        let _ = write!(s, "| family |");
+        for l in &levels {
+            let _ = write!(s, " level {} |", *l as f64 / 1e6);
+        }
+        let _ = write!(s, "\n|---|");
+        for _ in &levels {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for (fam, by_level) in &t.families {
+            let _ = write!(s, "| {fam} |");
+            for l in &levels {
+                match by_level.iter().find(|x| level_key(x.level) == *l) {
+                    Some(x) => {
+                        let _ = write!(s, " {} |", x.rate.cell());
+                    }
+                    None => s.push_str(" - |"),
+                }
+            }
+            s.push('\n');
+        }
+        let _ = writeln!(s, "\n{}\n", t.outcomes.line());
+    }
+    course_table(&mut s, &sum.course);
+    s
+}
+
+/// Several policies side by side: for each direction, payload and randomization a table with a
+/// row per family and level and a column per policy (`rate % (k/n)`, the best of a row in
+/// bold), then the whole-course table. `rows` may come from several results files.
+pub fn compare(title: &str, rows: &[Row]) -> String {
+    let sum = summary(title, rows);
+    let mut profiles: Vec<String> = Vec::new();
+    for t in &sum.tables {
+        if !profiles.contains(&t.profile) {
+            profiles.push(t.profile.clone());
+        }
+    }
+    // Conditions -> (family, level) -> profile -> rate.
+    type Cells = BTreeMap<(String, u64), BTreeMap<String, Rate>>;
+    let mut by_cond: BTreeMap<(Direction, u64, bool), Cells> = BTreeMap::new();
+    for t in &sum.tables {
+        let g = t.group();
+        let cells = by_cond.entry((g.direction, g.payload, g.randomization)).or_default();
+        for (fam, levels) in &t.families {
+            for l in levels {
+                cells
+                    .entry((fam.clone(), level_key(l.level)))
+                    .or_default()
+                    .insert(t.profile.clone(), l.rate);
+            }
+        }
+    }
+    let mut s = format!("# {title}\n\n");
+    for ((direction, payload, randomization), cells) in &by_cond {
+        let g = Group {
+            profile: String::new(),
+            direction: *direction,
+            payload: *payload,
+            randomization: *randomization,
+        };
+        let _ = writeln!(s, "## {}\n", g.conditions(true));
+        s.push_str("| family | level |");
+        for p in &profiles {
+            let _ = write!(s, " {p} |");
+        }
+        s.push_str("\n|---|---|");
+        for _ in &profiles {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for ((fam, level), by_profile) in cells {
+            let best = by_profile.values().map(|r| r.rate).fold(f64::NEG_INFINITY, f64::max);
+            let leaders = by_profile.values().filter(|r| r.rate == best).count();
+            let _ = write!(s, "| {fam} | {} |", *level as f64 / 1e6);
+            for p in &profiles {
+                match by_profile.get(p) {
+                    Some(r) => {
+                        let c = format!("{:.0} % ({}/{})", 100.0 * r.rate, r.k, r.n);
+                        if r.rate == best && leaders == 1 && by_profile.len() > 1 {
+                            let _ = write!(s, " **{c}** |");
+                        } else {
+                            let _ = write!(s, " {c} |");
+                        }
+                    }
+                    None => s.push_str(" - |"),
+                }
+            }
+            s.push('\n');
+        }
+        s.push('\n');
+    }
+    course_table(&mut s, &sum.course);
+    s
 }
 
 #[cfg(test)]
@@ -840,16 +1299,20 @@ mod tests {
 
     #[test]
     fn tracking_measures_the_speed_along_the_direction() {
-        let exact = tracking(&trajectory(0.5, -1.0, 8.0), 2.0, 8.0, -1.0, 0.5).expect("walked");
+        let exact =
+            tracking(&trajectory(0.5, -1.0, 8.0), 2.0, 8.0, -1.0, 0.5, 0.0).expect("walked");
         assert!((exact.speed_mean - 0.5).abs() < 1e-9, "{exact:?}");
         assert!(exact.speed_rmse < 1e-9 && (exact.lateral_max - 0.1).abs() < 1e-9, "{exact:?}");
         // Half the commanded speed: the error is the other half.
-        let slow = tracking(&trajectory(0.25, 1.0, 8.0), 2.0, 8.0, 1.0, 0.5).expect("walked");
+        let slow = tracking(&trajectory(0.25, 1.0, 8.0), 2.0, 8.0, 1.0, 0.5, 0.0).expect("walked");
         assert!((slow.speed_rmse - 0.25).abs() < 1e-9 && (slow.speed_mean - 0.25).abs() < 1e-9);
         // Under one window of walking, or no pelvis columns: nothing to say.
-        assert_eq!(tracking(&trajectory(0.5, 1.0, 8.0), 2.0, 2.3, 1.0, 0.5), None);
+        assert_eq!(tracking(&trajectory(0.5, 1.0, 8.0), 2.0, 2.3, 1.0, 0.5, 0.0), None);
         let blind = vec!["t,q_0".to_string(), "0,0.1".to_string(), "1,0.1".to_string()];
-        assert_eq!(tracking(&blind, 0.0, 1.0, 1.0, 0.5), None);
+        assert_eq!(tracking(&blind, 0.0, 1.0, 1.0, 0.5, 0.0), None);
+        // Off the line by its distance from it, either side (y runs 0.025 .. 0.1 here).
+        let off = tracking(&trajectory(0.5, 1.0, 8.0), 2.0, 8.0, 1.0, 0.5, 0.08).expect("walked");
+        assert!((off.lateral_max - 0.055).abs() < 1e-9, "{off:?}");
     }
 
     #[test]
@@ -858,5 +1321,115 @@ mod tests {
         assert_eq!(l.values()[3], 0.3);
         assert_eq!(l.values().len(), 11);
         assert_eq!(Levels::Range { from: 0.5, to: 1.0, steps: 1 }.values(), vec![0.5]);
+    }
+
+    fn row(profile: &str, family: &str, level: f64, dir: Direction, seed: u64, ok: bool) -> Row {
+        let episode = Episode {
+            profile: profile.into(),
+            family: family.into(),
+            level,
+            seed,
+            direction: dir,
+            goal: 3.0,
+            speed: 0.5,
+            time_limit: 12.0,
+            randomization: true,
+            payload: 0.0,
+        };
+        let (outcome, fall) = if ok {
+            (Outcome::Success, None)
+        } else {
+            (Outcome::Fall, Some(Fall { t: 3.0, cause: FallCause::Height }))
+        };
+        Row {
+            id: episode.id(),
+            episode,
+            scenario: PathBuf::from("s.yaml"),
+            revision: "r".into(),
+            success: ok,
+            outcome,
+            verdict: if ok { "PASS" } else { "FAIL" }.into(),
+            reason: String::new(),
+            fall,
+            failure: None,
+            progress: 1.0,
+            dist: 1.0,
+            tracking: None,
+            torque: None,
+            sim_time: 10.0,
+        }
+    }
+
+    #[test]
+    fn the_course_gets_the_papers_forward_backward_table_and_no_level_columns() {
+        let mut rows = Vec::new();
+        for seed in 0..10 {
+            rows.push(row("student", RPL_COURSE, 0.0, Direction::Forward, seed, true));
+            rows.push(row("student", RPL_COURSE, 0.0, Direction::Backward, seed, seed < 7));
+            rows.push(row("blind", RPL_COURSE, 0.0, Direction::Forward, seed, seed < 2));
+        }
+        rows.push(row("blind", "stairs_up", 0.5, Direction::Forward, 0, true));
+        let md = report("t", &rows);
+        assert!(
+            md.contains(
+                "| student | randomized | 10/10 (100 % [72, 100]) | 7/10 (70 % [40, 89]) |"
+            ),
+            "{md}"
+        );
+        // A way not run reads "-".
+        assert!(md.contains("| blind | randomized | 2/10 (20 % [6, 51]) | - |"), "{md}");
+        // The family table has the stairs' level only, not the course's.
+        assert!(md.contains("| family | level 0.5 |") && !md.contains("| rpl_course |"), "{md}");
+        let sum = summary("t", &rows);
+        assert_eq!(sum.episodes, 31);
+        assert_eq!(sum.course.len(), 2);
+        let student = sum.course.iter().find(|l| l.profile == "student").expect("student");
+        assert_eq!(student.backward.map(|r| (r.k, r.n)), Some((7, 10)));
+        assert_eq!(student.outcomes.fall, 3);
+    }
+
+    #[test]
+    fn compare_puts_the_policies_in_columns_and_the_best_of_a_row_in_bold() {
+        let mut rows = Vec::new();
+        for seed in 0..4 {
+            rows.push(row("a", "slope_up", 0.5, Direction::Forward, seed, seed < 3));
+            rows.push(row("b", "slope_up", 0.5, Direction::Forward, seed, seed < 1));
+            rows.push(row("a", "slope_up", 1.0, Direction::Forward, seed, false));
+            rows.push(row("b", "slope_up", 1.0, Direction::Forward, seed, false));
+        }
+        let md = compare("c", &rows);
+        assert!(md.contains("| family | level | a | b |"), "{md}");
+        assert!(md.contains("| slope_up | 0.5 | **75 % (3/4)** | 25 % (1/4) |"), "{md}");
+        // A tie has no bold.
+        assert!(md.contains("| slope_up | 1 | 0 % (0/4) | 0 % (0/4) |"), "{md}");
+    }
+
+    #[test]
+    fn a_course_sweep_has_one_level_and_the_course_legs() {
+        let sweep: SweepFile = serde_yaml_ng::from_str(
+            "sweep: {name: c, profiles: [p], families: [rpl_course, flat], levels: [0.0, 0.5], \
+             seeds: 2, directions: [forward, backward]}",
+        )
+        .expect("sweep");
+        sweep.validate().expect("valid");
+        let eps = sweep.sweep.episodes();
+        let course: Vec<&Episode> = eps.iter().filter(|e| e.is_course()).collect();
+        // 2 seeds x 2 directions, levels ignored; flat keeps its 2 levels: 8 more.
+        assert_eq!((course.len(), eps.len()), (4, 12));
+        let back = course.iter().find(|e| e.direction == Direction::Backward).expect("backward");
+        assert_eq!((back.goal, back.time_limit, back.level), (5.7, COURSE_TIME_LIMIT, 0.0));
+        // Backward starts on the far-left platform: its sets put the pelvis there, standing.
+        let sets = back.sim_sets(Some(0.78)).expect("sets");
+        assert!(sets.contains(&"sim.initial.base_pos=[6.2, 0.0, 1.53]".to_string()), "{sets:?}");
+        assert!(back.sim_sets(None).expect_err("no height").contains("monitor.start_height"));
+        let y = back.scenario_yaml();
+        assert!(
+            y.contains("line_y: -2.0") && y.contains("stop_x: 0.3, success_x: 0.5, time_limit: 25"),
+            "{y}"
+        );
+        // Forward starts where the released check does.
+        let fwd = course.iter().find(|e| e.direction == Direction::Forward).expect("forward");
+        assert_eq!(fwd.sim_sets(None).expect("sets").len(), 1);
+        assert!(fwd.scenario_yaml().contains("stop_x: 5.9, success_x: 5.8"));
     }
 }

@@ -176,6 +176,27 @@ fn the_binary_on_two_workers_gives_the_in_process_rows_and_a_rerun_only_does_wha
         std::fs::read_to_string(&path).expect("results").lines().map(str::to_string).collect();
     again.sort();
     assert_eq!(again, here);
+    // The report's numbers as JSON, and a comparison read back from the results.
+    let sum: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(sum["episodes"], 2);
+    assert_eq!(sum["tables"][0]["families"]["slope_up"][0]["n"], 1);
+    let cmp = dir.join("cmp");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rpl-eval"))
+        .args(["compare", &out.display().to_string(), "--out", &cmp.display().to_string()])
+        .output()
+        .expect("rpl-eval compare");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(cmp.join("compare.md")).expect("compare.md");
+    assert!(md.contains(&format!("| family | level | {} |", profile())), "{md}");
+    assert_eq!(String::from_utf8_lossy(&o.stdout), md);
+    // The same results twice would count every episode twice: refused.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rpl-eval"))
+        .args(["compare", &out.display().to_string(), &path.display().to_string()])
+        .output()
+        .expect("rpl-eval compare");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("is in both"));
 }
 
 #[test]
@@ -243,10 +264,20 @@ fn randomized_episodes_differ_by_seed_and_replay_by_seed() {
     // Off, the new fields are not in the episode's JSON: the ids of earlier sweeps hold.
     let plain = serde_json::to_string(&ep(0, false, 0.0)).expect("json");
     assert!(!plain.contains("randomization") && !plain.contains("payload"), "{plain}");
-    assert_eq!(ep(0, false, 0.0).sim_sets().len(), 1, "the terrain only");
-    let sets = ep(3, true, 2.0).sim_sets();
-    assert!(sets[1].contains("seed: 3") && sets[1].contains("friction: [0.5, 1.25]"), "{sets:?}");
-    assert!(sets[1].contains(&format!("hand_force_z: [{f}, {f}]", f = 2.0 * 9.80665 / 2.0)));
+    assert_eq!(ep(0, false, 0.0).sim_sets(None).expect("sets").len(), 1, "the terrain only");
+    let sets = ep(3, true, 2.0).sim_sets(None).expect("sets");
+    // The sim reads back the paper's ranges with the seed, and the payload's weight per hand.
+    let value = sets[1].strip_prefix("sim.randomization=").expect("the randomization");
+    let read: rpl_sim::config::RandomizationConfig = serde_yaml_ng::from_str(value).expect("yaml");
+    let f = 2.0 * 9.80665 / 2.0;
+    let paper = rpl_sim::config::RandomizationConfig::paper(3);
+    assert_eq!(read, rpl_sim::config::RandomizationConfig { hand_force_z: Some([f, f]), ..paper });
+    let payload_only = ep(3, false, 2.0).sim_sets(None).expect("sets");
+    let read: rpl_sim::config::RandomizationConfig = serde_yaml_ng::from_str(
+        payload_only[1].strip_prefix("sim.randomization=").expect("the randomization"),
+    )
+    .expect("yaml");
+    assert!(read.enabled && read.friction.is_none() && read.hand_force_z == Some([f, f]));
     let run = |e: Episode| run_episode(&e, &dir, "test").expect("episode");
     // The pyramid slope has no random parameters: without randomization seeds are copies.
     let (a, b) = (run(ep(0, false, 0.0)), run(ep(1, false, 0.0)));
@@ -259,4 +290,32 @@ fn randomized_episodes_differ_by_seed_and_replay_by_seed() {
     // A 2 kg payload on the hands changes the walk too.
     let e = run(ep(0, false, 2.0));
     assert_ne!((e.dist, e.tracking), (a.dist, a.tracking), "the payload acts");
+}
+
+#[test]
+fn the_course_runs_both_ways_from_its_own_starts() {
+    let dir = tmp("course");
+    let body = format!(
+        "  name: course\n  profiles: [{}]\n  families: [rpl_course]\n  levels: [0.0]\n  seeds: 1\n  \
+         directions: [forward, backward]\n",
+        profile()
+    );
+    let sweep = Sweep::load(&sweep_file(&dir, &body), &[]).expect("sweep");
+    let rows: Vec<_> =
+        sweep.episodes().iter().map(|e| run_episode(e, &dir, "test").expect("episode")).collect();
+    let way = |d| rows.iter().find(|r| r.episode.direction == d).expect("a row each way");
+    // FALCON is blind: forward it walks from the released spawn into the stairs (first riser
+    // at x 1.125) and falls there, after the second of stance.
+    let fwd = way(Direction::Forward);
+    assert_eq!(fwd.outcome, Outcome::Fall, "{fwd:?}");
+    assert!(fwd.fall.is_some_and(|f| f.t > 2.0), "{fwd:?}");
+    assert!(fwd.progress > 1.0 && fwd.progress < 2.5, "{fwd:?}");
+    // Backward it stands on the far-left platform (x 6.2, top 0.75 m) through the stance, then
+    // walks backward off its edge toward the stones (the platform ends at x 5.35).
+    let back = way(Direction::Backward);
+    assert_eq!(back.outcome, Outcome::Fall, "{back:?}");
+    assert!(back.fall.is_some_and(|f| f.t > 2.0), "{back:?}");
+    assert!(back.progress > 0.5 && back.progress < 3.0, "{back:?}");
+    let md = report("course", &rows);
+    assert!(md.contains("| 0/1 (0 % [0, 79]) | 0/1 (0 % [0, 79]) |"), "{md}");
 }

@@ -1,6 +1,7 @@
 //! `rpl-eval`: runs a sweep (see the crate docs) and writes `results.jsonl` (one row per
-//! episode, streamed; a rerun skips the episodes already there), the episodes' scenario files
-//! and `report.md` into `--out`. Episodes run in worker processes (`rpl-eval worker`: episodes
+//! episode, streamed; a rerun skips the episodes already there), the episodes' scenario files,
+//! `report.md` and `summary.json` (the report's numbers) into `--out`; `rpl-eval compare`
+//! puts the policies of several results files side by side. Episodes run in worker processes (`rpl-eval worker`: episodes
 //! as JSON lines on stdin, rows on stdout), as many as cores by default; `--workers 1` runs them
 //! in this process; `--ray ADDRESS` (`auto` or HOST:PORT) sends them to a Ray cluster through
 //! the thin Python driver `eval/ray/rpl_eval_ray.py` (Ray tasks that call the same worker), with
@@ -18,17 +19,17 @@ use std::{
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use rpl_eval::{Episode, Results, Row, Sweep, report, run_episode};
+use rpl_eval::{Episode, Results, Row, Sweep, report, run_episode, summary};
 
 #[derive(Parser)]
 #[command(name = "rpl-eval", version, about = "sim-to-sim evaluation sweeps")]
 struct Args {
     #[command(subcommand)]
-    worker: Option<Worker>,
+    command: Option<Sub>,
     /// Sweep file (YAML, `sweep:`), or a name in config/eval.
     #[arg(long)]
     sweep: Option<String>,
-    /// Output folder: results.jsonl, scenarios/, report.md.
+    /// Output folder: results.jsonl, scenarios/, report.md, summary.json.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Worker processes (default: the cores).
@@ -44,7 +45,7 @@ struct Args {
 }
 
 #[derive(Subcommand)]
-enum Worker {
+enum Sub {
     /// Runs the episodes read from stdin (JSON lines), printing a row for each.
     Worker {
         /// The output folder (the scenario files go into its `scenarios/`).
@@ -54,6 +55,52 @@ enum Worker {
         #[arg(long)]
         revision: String,
     },
+    /// Puts the policies of several sweeps side by side: reads their results (a results.jsonl
+    /// or the folder holding one), prints the comparison and writes it to `--out` with its
+    /// JSON summary.
+    Compare {
+        /// Results files or sweep output folders.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+        /// Folder for compare.md and compare.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The comparison's title.
+        #[arg(long, default_value = "comparison")]
+        title: String,
+    },
+}
+
+/// Reads the rows of each results file (or folder with a results.jsonl); the same episode in
+/// two files is an error (its rows would count twice).
+fn compare(results: &[PathBuf], out: Option<&Path>, title: &str) -> anyhow::Result<()> {
+    let mut rows: Vec<Row> = Vec::new();
+    let mut seen: BTreeMap<String, PathBuf> = BTreeMap::new();
+    for p in results {
+        let file = if p.is_dir() { p.join("results.jsonl") } else { p.clone() };
+        if !file.is_file() {
+            bail!("{}: no results file", file.display());
+        }
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        for (i, line) in text.lines().enumerate() {
+            let row: Row = serde_json::from_str(line)
+                .with_context(|| format!("{}: line {}: not a result row", file.display(), i + 1))?;
+            if let Some(other) = seen.insert(row.id.clone(), file.clone()) {
+                bail!("episode {} is in both {} and {}", row.id, other.display(), file.display());
+            }
+            rows.push(row);
+        }
+    }
+    let md = rpl_eval::compare(title, &rows);
+    if let Some(out) = out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        std::fs::write(out.join("compare.md"), &md)?;
+        let json = serde_json::to_string_pretty(&summary(title, &rows))?;
+        std::fs::write(out.join("compare.json"), json + "\n")?;
+    }
+    print!("{md}");
+    Ok(())
 }
 
 fn revision() -> String {
@@ -219,8 +266,12 @@ fn on_ray(
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     rpl_runtime::logging::init(rpl_runtime::logging::LogFormat::Text, Some("warn"));
-    if let Some(Worker::Worker { out, revision }) = &args.worker {
-        return worker(out, revision);
+    match &args.command {
+        Some(Sub::Worker { out, revision }) => return worker(out, revision),
+        Some(Sub::Compare { results, out, title }) => {
+            return compare(results, out.as_deref(), title);
+        }
+        None => {}
     }
     let (Some(sweep), Some(out)) = (&args.sweep, &args.out) else {
         bail!("--sweep and --out are required");
@@ -314,6 +365,8 @@ fn main() -> anyhow::Result<()> {
     }
     let md = report(&sweep.name, results.rows());
     std::fs::write(out.join("report.md"), &md)?;
+    let json = serde_json::to_string_pretty(&summary(&sweep.name, results.rows()))?;
+    std::fs::write(out.join("summary.json"), json + "\n")?;
     print!("{md}");
     eprintln!(
         "rpl-eval: {done} episodes in {:.1} s wall; results in {}",

@@ -67,8 +67,9 @@ impl Default for LockstepConfig {
 /// A range sampled uniformly per episode.
 pub type Range = [f64; 2];
 
-/// Domain randomization (the paper's appendix), sampled per episode from `seed`.
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+/// Domain randomization (the paper's appendix), sampled per episode from `seed`. Serializes
+/// to what it reads (for a `--set sim.randomization=...` that reproduces it).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct RandomizationConfig {
     /// Off by default: a deterministic nominal robot.
