@@ -19,7 +19,8 @@
 //! stairs, over the stones to the far-left platform), backward the way back (from the far-left
 //! platform, facing +x, to the floor before the stairs); [`report`] gives its "Forward /
 //! Backward N/n" table, the paper's layout. [`summary`] is the report as JSON, [`compare`] puts
-//! several policies side by side. What it does not do (yet): foot-edge contacts, plots.
+//! several policies side by side. A row counts the foot-edge contacts (the sim's
+//! `World::edge_contacts`) and the bridge's faults. What it does not do (yet): plots.
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -481,6 +482,28 @@ pub struct Torque {
     pub saturated_time: f64,
 }
 
+/// What the bridge rejected or changed over an episode (its final heartbeat's counters). In a
+/// healthy in-process run all are 0 but `targets_limited` (targets clamped to the joint
+/// limits: a policy asking past them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct BridgeFaults {
+    /// LowState rejected (bad CRC or non-finite).
+    pub lowstate_rejected: u64,
+    /// Policy targets rejected (malformed, non-finite).
+    pub targets_rejected: u64,
+    /// Policy targets clamped to the limits.
+    pub targets_limited: u64,
+    /// Lockstep waits for targets that ran out.
+    pub lockstep_timeouts: u64,
+}
+
+impl BridgeFaults {
+    /// Whether anything was rejected or timed out (limiting is not a fault).
+    pub fn any(&self) -> bool {
+        self.lowstate_rejected + self.targets_rejected + self.lockstep_timeouts > 0
+    }
+}
+
 /// One episode's result. Equal inputs give equal rows (no wall time in it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
@@ -513,6 +536,16 @@ pub struct Row {
     pub tracking: Option<Tracking>,
     /// Motor torques (`None` if the sim reported none).
     pub torque: Option<Torque>,
+    /// Touchdowns of a foot on a terrain edge (within the sim's `edge_margin` of a tread's
+    /// nose, a stone's rim, a platform's border: the paper's foot-edge contacts).
+    #[serde(default)]
+    pub edge_contacts: u64,
+    /// Sim time (s) with some foot on a terrain edge.
+    #[serde(default)]
+    pub edge_time: f64,
+    /// The bridge's counters (`None`: no bridge heartbeat).
+    #[serde(default)]
+    pub bridge: Option<BridgeFaults>,
     /// Sim time the run lasted (s).
     pub sim_time: f64,
 }
@@ -577,10 +610,14 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
     let bad_profile = |e: String| EvalError::Profile(ep.profile.clone(), e);
     let profile = rpl_launch::profile::resolve(&ep.profile, "launch")
         .map_err(|e| bad_profile(e.to_string()))?;
-    let stand = rpl_launch::profile::Profile::load(&profile)
-        .map_err(|e| bad_profile(e.to_string()))?
-        .monitor
-        .start_height;
+    let prof =
+        rpl_launch::profile::Profile::load(&profile).map_err(|e| bad_profile(e.to_string()))?;
+    let stand = prof.monitor.start_height;
+    let bridge_health = prof
+        .nodes
+        .iter()
+        .find(|n| n.role == rpl_launch::profile::Role::Bridge)
+        .map(|n| n.health.clone());
     let opts = GraphOptions {
         scenario: Some(scenario.clone()),
         sets: ep
@@ -663,6 +700,18 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
                 saturated_time: run.torque_saturated,
             },
         ),
+        edge_contacts: run.edge_contacts,
+        edge_time: run.edge_time,
+        // Every counter must be there (a renamed one reads as no bridge, not as 0).
+        bridge: bridge_health.and_then(|h| {
+            let c = |name| run.counter(&h, name);
+            Some(BridgeFaults {
+                lowstate_rejected: c("lowstate_rejected_crc")? + c("lowstate_rejected_non_finite")?,
+                targets_rejected: c("targets_rejected")?,
+                targets_limited: c("targets_limited")?,
+                lockstep_timeouts: c("lockstep_timeouts")?,
+            })
+        }),
         sim_time: run.sim_time,
     })
 }
@@ -867,6 +916,14 @@ pub struct Outcomes {
     pub median_peak_torque: Option<f64>,
     /// Episodes with some motor at its torque limit.
     pub at_torque_limit: usize,
+    /// Episodes with a foot-edge contact.
+    pub edge_contact_episodes: usize,
+    /// Foot-edge contacts, all episodes.
+    pub edge_contacts: u64,
+    /// Episodes where the bridge rejected an input or a lockstep wait ran out.
+    pub bridge_fault_episodes: usize,
+    /// Episodes with policy targets clamped to the limits.
+    pub targets_limited_episodes: usize,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -898,6 +955,16 @@ impl Outcomes {
                 .iter()
                 .filter(|r| r.torque.as_ref().is_some_and(|t| t.saturated_time > 0.0))
                 .count(),
+            edge_contact_episodes: rows.iter().filter(|r| r.edge_contacts > 0).count(),
+            edge_contacts: rows.iter().map(|r| r.edge_contacts).sum(),
+            bridge_fault_episodes: rows
+                .iter()
+                .filter(|r| r.bridge.is_some_and(|b| b.any()))
+                .count(),
+            targets_limited_episodes: rows
+                .iter()
+                .filter(|r| r.bridge.is_some_and(|b| b.targets_limited > 0))
+                .count(),
         }
     }
 
@@ -908,7 +975,8 @@ impl Outcomes {
         format!(
             "Outcomes: {} success, {} fall ({} height, {} tilt, {} monitor), {} timeout, {} safety \
              stop, {} no verdict; median speed RMSE while walking {rmse}; median peak torque / \
-             limit {peak}, {} episode(s) at a torque limit.",
+             limit {peak}, {} episode(s) at a torque limit; {} foot-edge contact(s) in {} \
+             episode(s); bridge faults in {} episode(s), targets limited in {}.",
             self.success,
             self.fall,
             self.fall_height,
@@ -918,6 +986,10 @@ impl Outcomes {
             self.safety_stop,
             self.no_verdict,
             self.at_torque_limit,
+            self.edge_contacts,
+            self.edge_contact_episodes,
+            self.bridge_fault_episodes,
+            self.targets_limited_episodes,
         )
     }
 }
@@ -1356,6 +1428,9 @@ mod tests {
             dist: 1.0,
             tracking: None,
             torque: None,
+            edge_contacts: 0,
+            edge_time: 0.0,
+            bridge: None,
             sim_time: 10.0,
         }
     }

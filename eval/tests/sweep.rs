@@ -93,6 +93,9 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         dist: 1.0,
         tracking: None,
         torque: None,
+        edge_contacts: 0,
+        edge_time: 0.0,
+        bridge: None,
         sim_time: 5.0,
     };
     let path = dir.join("results.jsonl");
@@ -244,6 +247,13 @@ fn each_way_an_episode_ends_is_reported_as_such() {
     assert!(hard.peak_ratio > calm.peak_ratio, "{hard:?} vs {calm:?}");
     let t = slow.tracking.expect("it walked for 3 s");
     assert!((t.speed_mean - 0.2).abs() < 0.1 && t.speed_rmse < 0.2, "{t:?}");
+    // Foot-edge contacts: on 0.05 m risers the feet land on the treads' noses before the tilt
+    // (FALCON's toe meets the 0.16 m riser's face, not its nose); flat ground has none.
+    assert!(tilt.edge_contacts > 0 && tilt.edge_time > 0.0, "{tilt:?}");
+    assert_eq!((slow.edge_contacts, slow.edge_time), (0, 0.0), "{slow:?}");
+    // The bridge's counters: nothing rejected, no lockstep wait ran out in a healthy run.
+    let b = slow.bridge.expect("the bridge's heartbeat");
+    assert!(!b.any(), "{b:?}");
 }
 
 #[test]
@@ -316,6 +326,8 @@ fn the_course_runs_both_ways_from_its_own_starts() {
     assert_eq!(back.outcome, Outcome::Fall, "{back:?}");
     assert!(back.fall.is_some_and(|f| f.t > 2.0), "{back:?}");
     assert!(back.progress > 0.5 && back.progress < 3.0, "{back:?}");
+    // Walking backward off the platform its heel catches the platform's border.
+    assert!(back.edge_contacts > 0 && back.edge_time > 0.0, "{back:?}");
     let md = report("course", &rows);
     assert!(md.contains("| 0/1 (0 % [0, 79]) | 0/1 (0 % [0, 79]) |"), "{md}");
 }

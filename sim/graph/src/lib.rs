@@ -288,6 +288,10 @@ pub struct GraphRun {
     pub torque_peak: Vec<f64>,
     /// Sim time (s) with some motor at its torque limit.
     pub torque_saturated: f64,
+    /// Touchdowns of a foot on a terrain edge (`World::edge_contacts`).
+    pub edge_contacts: u64,
+    /// Sim time (s) with some foot on a terrain edge.
+    pub edge_time: f64,
     /// The bridge's lockstep waits that ran out.
     pub bridge_timeouts: u64,
     /// The trajectory (the launcher's `trajectory.csv`), header first.
@@ -660,6 +664,8 @@ impl InProcess {
             sim: LoopStats::default(),
             torque_peak: Vec::new(),
             torque_saturated: 0.0,
+            edge_contacts: 0,
+            edge_time: 0.0,
             bridge_timeouts: 0,
             trajectory: Vec::new(),
             observed: Observed::default(),
@@ -675,7 +681,11 @@ impl InProcess {
                     let w = s.sim().world();
                     run.sim_time = w.time();
                     run.torque_peak = w.peak_torque_ratio().to_vec();
-                    run.torque_saturated = w.saturated_steps() as f64 * s.sim().config().timestep;
+                    let dt = s.sim().config().timestep;
+                    run.torque_saturated = w.saturated_steps() as f64 * dt;
+                    let (contacts, steps) = w.edge_contacts();
+                    run.edge_contacts = contacts;
+                    run.edge_time = steps as f64 * dt;
                     run.sim = s.stats();
                 }
                 NodeKind::Bridge(b) => run.bridge_timeouts = b.lockstep_timeouts(),

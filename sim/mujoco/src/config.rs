@@ -306,6 +306,13 @@ pub struct SimConfig {
     /// Contact parameters of the terrain's geoms (absent: MuJoCo's defaults).
     #[serde(default)]
     pub terrain_contact: Option<TerrainContact>,
+    /// The feet (bodies): their contacts with the terrain near an edge are counted.
+    #[serde(default = "default_feet")]
+    pub feet: Vec<String>,
+    /// A foot-edge contact: a foot's contact with a terrain part within this distance (m) of
+    /// an edge with a drop beyond it (a tread's nose, a stone's rim: `Terrain::edges`).
+    #[serde(default = "default_edge_margin")]
+    pub edge_margin: f64,
     /// Inertial properties replacing the model's, by body name (e.g. RPL's 2.5 kg rubber
     /// hands); applied before the model is compiled.
     #[serde(default)]
@@ -342,6 +349,12 @@ fn default_mode_machine() -> u8 {
 fn default_base() -> String {
     "pelvis".into()
 }
+fn default_feet() -> Vec<String> {
+    vec!["left_ankle_roll_link".into(), "right_ankle_roll_link".into()]
+}
+fn default_edge_margin() -> f64 {
+    0.02
+}
 fn default_floor() -> String {
     "floor".into()
 }
@@ -369,6 +382,9 @@ impl Validate for SimConfig {
         positive("timestep", self.timestep)?;
         if self.timestep > 0.05 {
             return Err(KeyError::new("timestep", "must be at most 0.05 s"));
+        }
+        if !(self.edge_margin.is_finite() && self.edge_margin >= 0.0) {
+            return Err(KeyError::new("edge_margin", "must be >= 0 m"));
         }
         if self.motors.is_empty() || self.motors.len() > rpl_msgs::unitree_hg::NUM_MOTORS {
             return Err(KeyError::new("motors", "must list 1..=35 joint names"));

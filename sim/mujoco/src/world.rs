@@ -110,6 +110,63 @@ pub struct World {
     saturated_steps: u64,
     terrain: Option<Terrain>,
     sample: EpisodeSample,
+    edges: EdgeWatch,
+}
+
+/// Counts the feet's contacts near the terrain's edges (`Terrain::edges`).
+struct EdgeWatch {
+    /// By geom id: which foot it belongs to.
+    foot_of_geom: Vec<Option<usize>>,
+    /// By geom id: the terrain part it is.
+    part_of_geom: Vec<Option<usize>>,
+    /// By part: its edges.
+    edges: Vec<Vec<[[f64; 3]; 2]>>,
+    margin: f64,
+    /// By foot: on an edge at the last step.
+    on_edge: Vec<bool>,
+    /// Touchdowns on an edge since the reset (a foot coming onto one).
+    contacts: u64,
+    /// Steps with some foot on an edge since the reset.
+    steps: u64,
+}
+
+impl EdgeWatch {
+    /// After a step: which feet touch a part within the margin of one of its edges.
+    fn update(&mut self, data: &MjData<Box<MjModel>>) {
+        if self.edges.is_empty() {
+            return;
+        }
+        let mut now = [false; 2];
+        for c in data.contact() {
+            let [g1, g2] = c.geom.map(|g| usize::try_from(g).ok());
+            let (Some(g1), Some(g2)) = (g1, g2) else { continue };
+            let pair =
+                |a: usize, b: usize| Some((*self.foot_of_geom.get(a)?, *self.part_of_geom.get(b)?));
+            let hit = match (pair(g1, g2), pair(g2, g1)) {
+                (Some((Some(f), Some(p))), _) | (_, Some((Some(f), Some(p)))) => Some((f, p)),
+                _ => None,
+            };
+            if let Some((foot, part)) = hit
+                && foot < now.len()
+                && rpl_terrain::distance_to_segments(c.pos, &self.edges[part]) <= self.margin
+            {
+                now[foot] = true;
+            }
+        }
+        for (k, on) in now.iter().enumerate().take(self.on_edge.len()) {
+            if *on && !self.on_edge[k] {
+                self.contacts += 1;
+            }
+            self.on_edge[k] = *on;
+        }
+        self.steps += u64::from(now.iter().any(|&b| b));
+    }
+
+    fn reset(&mut self) {
+        self.on_edge.fill(false);
+        self.contacts = 0;
+        self.steps = 0;
+    }
 }
 
 fn load_error(path: &Path, e: impl std::fmt::Display) -> SimError {
@@ -246,6 +303,8 @@ impl World {
             }
         }
 
+        let edges = edge_watch(&model, cfg, terrain.as_ref())?;
+
         // Initial configuration: base pose (relative to the terrain's spawn point) and joints.
         let mut initial_qpos = model.qpos0().to_vec();
         let offset = terrain.as_ref().map_or([0.0; 3], |t| t.spawn);
@@ -282,6 +341,7 @@ impl World {
             saturated_steps: 0,
             terrain,
             sample: EpisodeSample::nominal(),
+            edges,
         };
         world.reset(EpisodeSample::nominal());
         Ok(world)
@@ -310,6 +370,14 @@ impl World {
         self.step = 0;
         self.peak_ratio = [0.0; NUM_MOTORS];
         self.saturated_steps = 0;
+        self.edges.reset();
+    }
+
+    /// Since the reset: touchdowns of a foot on a terrain edge (within `edge_margin` of a
+    /// tread's nose, a stone's rim: a foot coming onto one), and the physics steps with some
+    /// foot on one. Zero without a terrain.
+    pub fn edge_contacts(&self) -> (u64, u64) {
+        (self.edges.contacts, self.edges.steps)
     }
 
     /// Per motor (motor order), the largest |torque| / its limit on that side since the reset:
@@ -382,6 +450,7 @@ impl World {
             }
         }
         self.data.step();
+        self.edges.update(&self.data);
         self.step += 1;
     }
 
@@ -570,6 +639,54 @@ fn apply_sample(m: &mut MjModel, s: &EpisodeSample, base: usize) {
 
 /// Adds each convex part of `t` as a mesh geom of the world body, in [`TERRAIN_GROUP`], with
 /// the `contact` parameters if given.
+/// The foot-edge watch of `terrain`'s parts (the geoms `rpl_terrain_{i}`) and the feet.
+fn edge_watch(
+    model: &MjModel,
+    cfg: &SimConfig,
+    terrain: Option<&Terrain>,
+) -> Result<EdgeWatch, SimError> {
+    let ngeom = model.ngeom() as usize;
+    let mut foot_of_geom = vec![None; ngeom];
+    let mut part_of_geom = vec![None; ngeom];
+    let mut feet = Vec::new();
+    for (k, name) in cfg.feet.iter().enumerate() {
+        let b = model.name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or_else(|| SimError::Config {
+            key: format!("feet[{k}]"),
+            message: format!("no body `{name}` in the model"),
+        })?;
+        feet.push(b);
+    }
+    if feet.len() > 2 {
+        return Err(SimError::Config { key: "feet".into(), message: "at most two feet".into() });
+    }
+    for (g, body) in model.geom_bodyid().iter().enumerate() {
+        foot_of_geom[g] = feet.iter().position(|f| *f as i32 == *body);
+    }
+    let edges = match terrain {
+        Some(t) => {
+            for i in 0..t.parts.len() {
+                if let Some(g) =
+                    model.name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("rpl_terrain_{i}"))
+                {
+                    part_of_geom[g] = Some(i);
+                }
+            }
+            // Faces within 45 deg of level can be stood on; a drop of over 3 cm beyond is an edge.
+            t.edges(std::f64::consts::FRAC_1_SQRT_2, 0.03)
+        }
+        None => Vec::new(),
+    };
+    Ok(EdgeWatch {
+        foot_of_geom,
+        part_of_geom,
+        edges,
+        margin: cfg.edge_margin,
+        on_edge: vec![false; feet.len()],
+        contacts: 0,
+        steps: 0,
+    })
+}
+
 fn add_terrain(
     spec: &mut MjSpec,
     t: &Terrain,
@@ -590,6 +707,8 @@ fn add_terrain(
             .with_meshname(&name)
             .with_group(TERRAIN_GROUP)
             .with_rgba([0.55, 0.5, 0.45, 1.0]);
+        // Named as its mesh (names are per object type): the foot-edge watch finds it so.
+        geom.set_name(&name).map_err(|e| SimError::Terrain(format!("{name}: {e}")))?;
         if let Some(c) = contact {
             if let Some(m) = c.margin {
                 geom.set_margin(m);

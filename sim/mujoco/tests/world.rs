@@ -253,3 +253,35 @@ fn unitree_12dof_model_runs_with_its_own_motor_map() {
     assert!((last.motor_state[3].q - 0.3).abs() < 0.1, "knee near its target");
     assert!(s.world().base_state().position[2] > 0.6, "standing");
 }
+
+#[test]
+fn a_foot_on_a_platforms_border_is_a_foot_edge_contact_and_one_on_its_middle_is_not() {
+    let cmd = hold_pose();
+    // The stepping-stones tile's start platform (a 2 m square at the centre): the robot held
+    // in its pose at the centre touches no edge ...
+    let mut middle = falcon(&["sim.terrain={family: stepping_stones, level: 0.5}"]);
+    run(&mut middle, 60, &cmd);
+    assert_eq!(middle.world().edge_contacts(), (0, 0));
+    // ... started with its feet (0.12 m either side of the pelvis) on the platform's left
+    // border (y = +1), the left foot lands on the edge: one touchdown, on it for a while.
+    let mut border = falcon(&[
+        "sim.terrain={family: stepping_stones, level: 0.5}",
+        "sim.initial.base_pos=[0.0, 0.88, 0.7842021823953048]",
+    ]);
+    run(&mut border, 60, &cmd);
+    let (touchdowns, steps) = border.world().edge_contacts();
+    assert!(touchdowns >= 1 && steps > 10, "{touchdowns} touchdowns, {steps} steps");
+    // A margin that is not a distance, and a foot the model does not have, name their keys.
+    let path = common::repo().join("config/sim/falcon_g1_29dof.yaml");
+    let e = rpl_runtime::config::load::<rpl_sim::node::SimNodeConfig>(
+        &path,
+        &["sim.edge_margin=-0.01".to_string()],
+    )
+    .expect_err("a negative margin")
+    .to_string();
+    assert!(e.contains("edge_margin"), "{e}");
+    let (cfg, model) =
+        sim_config("falcon_g1_29dof.yaml", &["sim.feet=[left_ankle_roll_link, left_toe_link]"]);
+    let e = Sim::new(cfg.sim, &model).err().expect("no such body").to_string();
+    assert!(e.contains("feet[1]") && e.contains("left_toe_link"), "{e}");
+}
