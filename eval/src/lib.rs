@@ -20,7 +20,7 @@
 //! platform, facing +x, to the floor before the stairs); [`report`] gives its "Forward /
 //! Backward N/n" table, the paper's layout. [`summary`] is the report as JSON, [`compare`] puts
 //! several policies side by side. A row counts the foot-edge contacts (the sim's
-//! `World::edge_contacts`) and the bridge's faults. What it does not do (yet): plots.
+//! `World::edge_contacts`) and the bridge's faults. [`plot`] draws the success tables as PNG.
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -29,6 +29,8 @@ use std::{
     io::{BufRead, BufReader, Write},
     path::{Path, PathBuf},
 };
+
+pub mod plot;
 
 use rpl_graph::{GraphOptions, InProcess};
 use rpl_runtime::config::{KeyError, Validate};

@@ -185,6 +185,10 @@ fn the_binary_on_two_workers_gives_the_in_process_rows_and_a_rerun_only_does_wha
             .expect("json");
     assert_eq!(sum["episodes"], 2);
     assert_eq!(sum["tables"][0]["families"]["slope_up"][0]["n"], 1);
+    // And its plot, where there is a font to label it with.
+    if rpl_eval::plot::find_font().is_some() {
+        assert!(out.join("plots/success_forward.png").is_file());
+    }
     let cmp = dir.join("cmp");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_rpl-eval"))
         .args(["compare", &out.display().to_string(), "--out", &cmp.display().to_string()])

@@ -1,6 +1,7 @@
 //! `rpl-eval`: runs a sweep (see the crate docs) and writes `results.jsonl` (one row per
 //! episode, streamed; a rerun skips the episodes already there), the episodes' scenario files,
-//! `report.md` and `summary.json` (the report's numbers) into `--out`; `rpl-eval compare`
+//! `report.md`, `summary.json` (the report's numbers) and `plots/` (success against level per
+//! family, a line per policy) into `--out`; `rpl-eval compare`
 //! puts the policies of several results files side by side. Episodes run in worker processes (`rpl-eval worker`: episodes
 //! as JSON lines on stdin, rows on stdout), as many as cores by default; `--workers 1` runs them
 //! in this process; `--ray ADDRESS` (`auto` or HOST:PORT) sends them to a Ray cluster through
@@ -96,11 +97,24 @@ fn compare(results: &[PathBuf], out: Option<&Path>, title: &str) -> anyhow::Resu
     if let Some(out) = out {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         std::fs::write(out.join("compare.md"), &md)?;
-        let json = serde_json::to_string_pretty(&summary(title, &rows))?;
-        std::fs::write(out.join("compare.json"), json + "\n")?;
+        let sum = summary(title, &rows);
+        std::fs::write(out.join("compare.json"), serde_json::to_string_pretty(&sum)? + "\n")?;
+        plots(&sum, &out.join("plots"));
     }
     print!("{md}");
     Ok(())
+}
+
+/// Draws the success plots into `dir`, saying where; a missing font skips them with the reason
+/// (the results and the report are written either way).
+fn plots(sum: &rpl_eval::Summary, dir: &Path) {
+    match rpl_eval::plot::success_plots(sum, dir) {
+        Ok(files) if !files.is_empty() => {
+            eprintln!("rpl-eval: {} plot(s) in {}", files.len(), dir.display());
+        }
+        Ok(_) => {}
+        Err(e) => eprintln!("rpl-eval: plots skipped: {e}"),
+    }
 }
 
 fn revision() -> String {
@@ -365,8 +379,9 @@ fn main() -> anyhow::Result<()> {
     }
     let md = report(&sweep.name, results.rows());
     std::fs::write(out.join("report.md"), &md)?;
-    let json = serde_json::to_string_pretty(&summary(&sweep.name, results.rows()))?;
-    std::fs::write(out.join("summary.json"), json + "\n")?;
+    let sum = summary(&sweep.name, results.rows());
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&sum)? + "\n")?;
+    plots(&sum, &out.join("plots"));
     print!("{md}");
     eprintln!(
         "rpl-eval: {done} episodes in {:.1} s wall; results in {}",
