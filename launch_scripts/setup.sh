@@ -9,6 +9,8 @@
 #   RPL_ASSETS        third-party models, policies and reference rollouts, default
 #                     <repo>/../shared/assets (see README: where to obtain them)
 #   RPL_CACHE         downloaded tools (the MuJoCo library), default ~/.cache/rpl-rs
+#   RPL_HOLOSOMA      holosoma's G1 locomotion models (baselines), default the two ONNX files
+#                     rpl_setup_holosoma takes from the holosoma-inference wheel into RPL_CACHE
 
 RPL_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export RPL_ROOT
@@ -20,6 +22,9 @@ MUJOCO_VERSION=3.17.0
 # mujoco-rs links against the MuJoCo shared library in this directory (and the sim binaries carry
 # it as their rpath, so they run without LD_LIBRARY_PATH).
 export MUJOCO_DYNAMIC_LINK_DIR="$RPL_CACHE/mujoco-$MUJOCO_VERSION/lib"
+HOLOSOMA_VERSION=0.1.3
+HOLOSOMA_SHA256=3c11fd4595bc82921d4c44f77357667828761548c1ce74782ea77937b2ab0ef7
+export RPL_HOLOSOMA="${RPL_HOLOSOMA:-$RPL_CACHE/holosoma-inference-$HOLOSOMA_VERSION/g1_29dof}"
 
 rpl_log() { printf '\033[1m[rpl]\033[0m %s\n' "$*" >&2; }
 
@@ -63,6 +68,35 @@ rpl_setup_python() {
   # messages; its declared deps are the whole video/WebRTC stack, which the messages do not need.
   "$RPL_VENV/bin/pip" install -q --no-deps avp_stream==2.51
   printf '%s' "$want" >"$stamp"
+}
+
+# holosoma's blind G1 29-DoF locomotion policies (PPO and FastSAC, the baselines of
+# config/launch/holosoma_*sim.yaml): the two ONNX files of the holosoma-inference wheel (PyPI,
+# Amazon FAR, Apache-2.0 per its repository), checked against the wheel's hash; nothing else of
+# the package is installed.
+rpl_setup_holosoma() {
+  if [ -f "$RPL_HOLOSOMA/ppo_g1_29dof.onnx" ] && [ -f "$RPL_HOLOSOMA/fastsac_g1_29dof.onnx" ]; then
+    return 0
+  fi
+  rpl_log "fetching holosoma-inference $HOLOSOMA_VERSION's G1 locomotion models into $RPL_HOLOSOMA"
+  local tmp
+  tmp="$(mktemp -d)"
+  python3 -m pip download -q --no-deps --only-binary=:all: -d "$tmp" "holosoma-inference==$HOLOSOMA_VERSION"
+  mkdir -p "$RPL_HOLOSOMA"
+  python3 - "$tmp" "$RPL_HOLOSOMA" "$HOLOSOMA_VERSION" "$HOLOSOMA_SHA256" <<'PY'
+import glob, hashlib, sys, zipfile
+src, dst, ver, sha = sys.argv[1:]
+wheel = glob.glob(f"{src}/holosoma_inference-{ver}-*.whl")[0]
+got = hashlib.sha256(open(wheel, "rb").read()).hexdigest()
+if got != sha:
+    sys.exit(f"{wheel}: sha256 {got}, expected {sha}")
+with zipfile.ZipFile(wheel) as z:
+    for algo in ("ppo", "fastsac"):
+        name = f"holosoma_inference/models/loco/g1_29dof/{algo}_g1_29dof.onnx"
+        with open(f"{dst}/{algo}_g1_29dof.onnx", "wb") as out:
+            out.write(z.read(name))
+PY
+  rm -rf "$tmp"
 }
 
 # The MuJoCo library for the sim, taken from the official PyPI wheel (Debian's is too old).

@@ -335,3 +335,38 @@ fn the_course_runs_both_ways_from_its_own_starts() {
     let md = report("course", &rows);
     assert!(md.contains("| 0/1 (0 % [0, 79]) | 0/1 (0 % [0, 79]) |"), "{md}");
 }
+
+#[test]
+fn holosomas_blind_policies_walk_flat_ground_both_ways() {
+    let models = rpl_runtime::paths::holosoma_dir();
+    if !models.join("ppo_g1_29dof.onnx").is_file()
+        || !models.join("fastsac_g1_29dof.onnx").is_file()
+    {
+        eprintln!("skipped: no holosoma models in {} (rpl_setup_holosoma)", models.display());
+        return;
+    }
+    let dir = tmp("holosoma");
+    for profile in ["holosoma_sim", "holosoma_ppo_sim"] {
+        for direction in [Direction::Forward, Direction::Backward] {
+            let ep = Episode {
+                profile: Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join(format!("../config/launch/{profile}.yaml"))
+                    .display()
+                    .to_string(),
+                family: "flat".into(),
+                level: 0.0,
+                seed: 0,
+                direction,
+                goal: 2.0,
+                speed: 0.5,
+                time_limit: 8.0,
+                randomization: false,
+                payload: 0.0,
+            };
+            let row = run_episode(&ep, &dir, "test").expect("episode");
+            assert_eq!(row.outcome, Outcome::Success, "{profile} {direction:?}: {row:?}");
+            let t = row.tracking.expect("it walked");
+            assert!((t.speed_mean - 0.5).abs() < 0.2, "{profile} {direction:?}: {t:?}");
+        }
+    }
+}

@@ -73,6 +73,8 @@ pub struct StepContext<'a> {
     pub last_action: &'a [f32],
     /// Gait phase in [0, 1).
     pub phase: f64,
+    /// The feet's gait phases (radians; left, right).
+    pub foot_phase: [f64; 2],
 }
 
 impl ObservationBuilder {
@@ -256,6 +258,14 @@ impl ObservationBuilder {
                 }
                 Source::SinPhase => put(0, (std::f64::consts::TAU * ctx.phase).sin()),
                 Source::CosPhase => put(0, (std::f64::consts::TAU * ctx.phase).cos()),
+                Source::SinFootPhase => {
+                    put(0, ctx.foot_phase[0].sin());
+                    put(1, ctx.foot_phase[1].sin());
+                }
+                Source::CosFootPhase => {
+                    put(0, ctx.foot_phase[0].cos());
+                    put(1, ctx.foot_phase[1].cos());
+                }
                 // Sizes and camera names were checked by the policy before the build; absent
                 // (or, defensively, mis-sized) data reads as zeros, as a fresh shared-memory
                 // block does in RPL's released deploy.
@@ -340,7 +350,8 @@ action: {output: a, joints: [0, 1], scale: 1.0}
         let c = LocomotionCommand { vx: 0.1, vy: 1.0, ..LocomotionCommand::default() };
         let u = [0.0f32; 29];
         let input = StepInput::new(&s, &c, &u);
-        b.build(&input, &StepContext { last_action: &[], phase: 0.0 }).to_vec()
+        b.build(&input, &StepContext { last_action: &[], phase: 0.0, foot_phase: [0.0; 2] })
+            .to_vec()
     }
 
     #[test]

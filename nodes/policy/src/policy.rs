@@ -47,7 +47,13 @@ pub struct Policy {
     /// The peer policy's last action by motor.
     peer_action: [f32; 29],
     step: u64,
+    /// The feet's gait phases (`foot_phase`), and whether the command was still last step.
+    foot_phase: [f64; 2],
+    feet_still: bool,
 }
+
+/// Where the feet's phases start (radians): holosoma's (0, pi).
+const FOOT_PHASE_START: [f64; 2] = [0.0, std::f64::consts::PI];
 
 impl Policy {
     /// Builds the policy around a loaded engine whose inputs and outputs match `spec`.
@@ -138,6 +144,8 @@ impl Policy {
             outputs,
             mapper,
             step: 0,
+            foot_phase: FOOT_PHASE_START,
+            feet_still: false,
         })
     }
 
@@ -160,11 +168,25 @@ impl Policy {
         self.last_action.fill(0.0);
         self.peer_action = [0.0; 29];
         self.step = 0;
+        self.foot_phase = FOOT_PHASE_START;
+        self.feet_still = false;
     }
 
     /// Policy steps taken in this episode.
     pub fn steps(&self) -> u64 {
         self.step
+    }
+
+    /// One step of the feet's phases under `command` (see [`crate::spec::FootPhaseSpec`]).
+    fn advance_feet(&mut self, period: f64, command: &LocomotionCommand) {
+        let dt = std::f64::consts::TAU * self.spec.timing.control_dt / period;
+        (self.foot_phase, self.feet_still) =
+            foot_phase_step(self.foot_phase, self.feet_still, dt, command);
+    }
+
+    /// The feet's gait phases the last step observed (radians; left, right).
+    pub fn foot_phase(&self) -> [f64; 2] {
+        self.foot_phase
     }
 
     /// Gait phase of the next step, in [0, 1).
@@ -250,7 +272,6 @@ impl Policy {
         for (v, &(m, i)) in self.last_action.iter_mut().zip(&self.last_action_joints) {
             *v = i.map_or(self.peer_action[m], |i| own[i]);
         }
-        let ctx = StepContext { last_action: &self.last_action, phase };
         let conditioned;
         let input = if self.spec.command.is_identity() {
             input
@@ -258,6 +279,11 @@ impl Policy {
             conditioned = condition(&self.spec.command, input.command);
             &StepInput { command: &conditioned, ..*input }
         };
+        if let Some(fp) = &self.spec.foot_phase {
+            self.advance_feet(fp.period, input.command);
+        }
+        let ctx =
+            StepContext { last_action: &self.last_action, phase, foot_phase: self.foot_phase };
         for g in &mut self.groups {
             g.build(input, &ctx);
         }
@@ -431,6 +457,28 @@ impl Policy {
 }
 
 /// The command as the terms see it: clamped to the ranges, then gated by stand.
+/// holosoma's per-foot phase rule, one policy step: both phases advance by `dt` (radians) and
+/// wrap to [-pi, pi) (numpy's `fmod(p + pi, 2 pi) - pi`); a still command (|v_xy| and |yaw rate|
+/// under 0.01) holds both at pi, and the first step that moves again restarts them at (0, pi).
+/// Returns the phases and whether the command was still.
+pub fn foot_phase_step(
+    phase: [f64; 2],
+    was_still: bool,
+    dt: f64,
+    command: &LocomotionCommand,
+) -> ([f64; 2], bool) {
+    use std::f64::consts::{PI, TAU};
+    // The argument is never negative: the phases are in [-pi, pi), dt >= 0.
+    let next = phase.map(|p| (p + dt + PI) % TAU - PI);
+    let still = f64::from(command.vx).hypot(f64::from(command.vy)) < 0.01
+        && f64::from(command.yaw_rate).abs() < 0.01;
+    match (still, was_still) {
+        (true, _) => ([PI, PI], true),
+        (false, true) => (FOOT_PHASE_START, false),
+        (false, false) => (next, false),
+    }
+}
+
 fn condition(c: &CommandSpec, cmd: &LocomotionCommand) -> LocomotionCommand {
     let clamp = |v: f32, r: Option<[f64; 2]>| match r {
         Some([lo, hi]) => f64::from(v).clamp(lo, hi) as f32,
@@ -479,4 +527,35 @@ fn check_input(input: &StepInput, spec: &PolicySpec) -> Result<(), PolicyError> 
         return bad("upper_ref", i);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn cmd(vx: f32, yaw_rate: f32) -> LocomotionCommand {
+        LocomotionCommand { vx, yaw_rate, ..LocomotionCommand::default() }
+    }
+
+    #[test]
+    fn the_feet_phases_advance_hold_at_pi_while_still_and_restart_on_moving() {
+        let dt = 2.0 * PI * 0.02; // 50 Hz, 1 s gait
+        // Walking from the start: both advance, half a cycle apart, wrapping to [-pi, pi).
+        let (p, still) = foot_phase_step(FOOT_PHASE_START, false, dt, &cmd(0.5, 0.0));
+        assert!(!still && (p[0] - dt).abs() < 1e-12 && (p[1] - (dt - PI)).abs() < 1e-12, "{p:?}");
+        let mut q = FOOT_PHASE_START;
+        for _ in 0..50 {
+            q = foot_phase_step(q, false, dt, &cmd(0.5, 0.0)).0;
+        }
+        // One whole gait period later: back where it started (within rounding), still in range.
+        assert!(q[0].abs() < 1e-9 && (q[1].abs() - PI).abs() < 1e-9, "{q:?}");
+        assert!(q.iter().all(|v| (-PI..PI).contains(v)), "{q:?}");
+        // A still command (turning counts as moving) holds both feet at pi ...
+        let (p, still) = foot_phase_step(q, false, dt, &cmd(0.005, 0.0));
+        assert!(still && p == [PI, PI]);
+        assert!(!foot_phase_step(q, false, dt, &cmd(0.0, 0.2)).1);
+        // ... and the first step that moves again restarts them at (0, pi), not advanced.
+        assert_eq!(foot_phase_step(p, true, dt, &cmd(0.3, 0.0)), (FOOT_PHASE_START, false));
+    }
 }

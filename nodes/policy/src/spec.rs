@@ -92,6 +92,10 @@ pub enum Source {
     SinPhase,
     /// cos(2 pi phase), 1.
     CosPhase,
+    /// sin of each foot's gait phase (left, right; `foot_phase`), 2.
+    SinFootPhase,
+    /// cos of each foot's gait phase (left, right; `foot_phase`), 2.
+    CosFootPhase,
     /// The preprocessed depth images of the latest DepthObservation (`[camera][row][col]`, as
     /// `perception` describes them); zeros before the first one arrives (as RPL's released
     /// deploy reads a fresh, zero-filled shared-memory block).
@@ -380,6 +384,18 @@ pub struct PhaseSpec {
     pub gated_by_stand: bool,
 }
 
+/// Two feet's gait phases (radians, in [-pi, pi)), holosoma's locomotion rule: they start at
+/// (0, pi); each policy step, before the observation, both advance by
+/// `2 pi control_dt / period` and wrap; while the (conditioned) command is still (|v_xy| and
+/// |yaw rate| under 0.01) both are held at pi, and the first step that moves again restarts
+/// them at (0, pi).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FootPhaseSpec {
+    /// Gait period (s).
+    pub period: f64,
+}
+
 /// Conditioning of the locomotion command (`policy.command`), applied before any term reads
 /// it: first the ranges, then the stand gate.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
@@ -472,6 +488,9 @@ pub struct PolicySpec {
     /// Gait phase, if a term uses it.
     #[serde(default)]
     pub phase: Option<PhaseSpec>,
+    /// Per-foot gait phases, if a term uses them.
+    #[serde(default)]
+    pub foot_phase: Option<FootPhaseSpec>,
     /// The depth images `cam_depth` terms read, if a term uses them.
     #[serde(default)]
     pub perception: Option<PerceptionSpec>,
@@ -507,7 +526,7 @@ impl Source {
             | Source::ProjectedGravity
             | Source::GravityFromQuaternion
             | Source::CommandWaistDofs => 3,
-            Source::CommandLinVel => 2,
+            Source::CommandLinVel | Source::SinFootPhase | Source::CosFootPhase => 2,
             Source::CommandAngVel
             | Source::CommandStand
             | Source::CommandBaseHeight
@@ -593,6 +612,9 @@ impl PolicySpec {
             term.offset.check(&key(&format!("terms[{i}].offset")), dim)?;
             let needs = match term.source {
                 Source::SinPhase | Source::CosPhase if self.phase.is_none() => Some("phase"),
+                Source::SinFootPhase | Source::CosFootPhase if self.foot_phase.is_none() => {
+                    Some("foot_phase")
+                }
                 Source::CamDepth if self.perception.is_none() => Some("perception"),
                 Source::HeightScan if self.height_scan.is_none() => Some("height_scan"),
                 _ => None,
@@ -858,6 +880,11 @@ impl Validate for PolicySpec {
             && !(p.period.is_finite() && p.period > 0.0)
         {
             return Err(KeyError::new("phase.period", "must be > 0"));
+        }
+        if let Some(p) = &self.foot_phase
+            && !(p.period.is_finite() && p.period > 0.0)
+        {
+            return Err(KeyError::new("foot_phase.period", "must be > 0"));
         }
         Ok(())
     }

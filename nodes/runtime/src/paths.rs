@@ -2,8 +2,9 @@
 //! is the one documented setting `RPL_ASSETS`, defaulting to `../shared/assets` next to the
 //! source tree this binary was built from. Model weights a user downloads (RPL's released
 //! student and teachers) are named `{models}/...`: the setting `RPL_MODELS`, defaulting to
-//! `models/` in that source tree (git-ignored: weights are never committed). Also where the
-//! benchmarks' Python is.
+//! `models/` in that source tree (git-ignored: weights are never committed); holosoma's
+//! locomotion models are `{holosoma}/...` (`RPL_HOLOSOMA`, else `{models}/holosoma`). Also where
+//! the benchmarks' Python is.
 
 use std::path::{Path, PathBuf};
 
@@ -12,6 +13,18 @@ pub const ASSETS_ENV: &str = "RPL_ASSETS";
 
 /// The environment variable that points at downloaded model weights.
 pub const MODELS_ENV: &str = "RPL_MODELS";
+
+/// The environment variable that points at holosoma's G1 locomotion models (the
+/// `models/loco/g1_29dof` folder of the holosoma-inference package).
+pub const HOLOSOMA_ENV: &str = "RPL_HOLOSOMA";
+
+/// holosoma's models: `$RPL_HOLOSOMA`, else `<models>/holosoma`.
+pub fn holosoma_dir() -> PathBuf {
+    match std::env::var_os(HOLOSOMA_ENV) {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => models_dir().join("holosoma"),
+    }
+}
 
 /// The models folder: `$RPL_MODELS`, else `<workspace>/models`.
 pub fn models_dir() -> PathBuf {
@@ -38,10 +51,13 @@ pub fn venv_python() -> PathBuf {
     }
 }
 
-/// Expands `{assets}` and `{models}` in a configured path; a relative result is taken relative
-/// to `base` (the directory of the config file that named it).
+/// Expands `{assets}`, `{models}` and `{holosoma}` in a configured path; a relative result is
+/// taken relative to `base` (the directory of the config file that named it).
 pub fn expand(path: &str, base: Option<&Path>) -> PathBuf {
     let mut expanded = path.to_string();
+    if expanded.contains("{holosoma}") {
+        expanded = expanded.replace("{holosoma}", &holosoma_dir().to_string_lossy());
+    }
     if expanded.contains("{assets}") {
         expanded = expanded.replace("{assets}", &assets_dir().to_string_lossy());
     }

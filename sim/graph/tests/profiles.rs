@@ -42,6 +42,14 @@ fn every_profile_builds_its_nodes_agree_and_every_read_topic_has_a_writer() {
     let mut problems = Vec::new();
     for path in &paths {
         let profile = Profile::load(path).expect("profile");
+        // holosoma's models come from its wheel (launch_scripts/setup.sh: rpl_setup_holosoma).
+        let holosoma = rpl_runtime::paths::holosoma_dir();
+        if profile.nodes.iter().any(|n| n.config.contains("holosoma"))
+            && !holosoma.join("fastsac_g1_29dof.onnx").is_file()
+        {
+            eprintln!("skipped {}: no holosoma models in {}", path.display(), holosoma.display());
+            continue;
+        }
         // RPL's released weights are not here: their stand-ins of the same interface.
         // A robot run's commands come from the scenario the user gives (or teleop).
         let scenario =
