@@ -121,6 +121,8 @@ pub fn success_plots(summary: &Summary, dir: &Path) -> Result<Vec<PathBuf>, Plot
 
 /// Panel size (px).
 const PANEL: (u32, u32) = (420, 320);
+/// Height of the legend strip (px).
+const LEGEND: u32 = 28;
 
 fn draw(
     path: &Path,
@@ -130,11 +132,21 @@ fn draw(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let cols = panels.len().clamp(1, 3);
     let rows = panels.len().div_ceil(cols);
-    let size = (PANEL.0 * cols as u32, PANEL.1 * rows as u32 + 40);
+    let size = (PANEL.0 * cols as u32, PANEL.1 * rows as u32 + 40 + LEGEND);
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 20))?;
-    let areas = root.split_evenly((rows, cols));
+    // One legend for every panel, in a strip under the title.
+    let (legend, grid) = root.split_vertically(LEGEND);
+    let per = (size.0 as usize / policies.len().max(1)).clamp(120, 260) as i32;
+    for (i, p) in policies.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let x = 12 + i as i32 * per;
+        let y = LEGEND as i32 / 2;
+        legend.draw(&PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3)))?;
+        legend.draw(&Text::new(p.to_string(), (x + 30, y - 7), ("sans-serif", 14)))?;
+    }
+    let areas = grid.split_evenly((rows, cols));
     for (area, (family, lines)) in areas.iter().zip(panels) {
         let mut chart = ChartBuilder::on(area)
             .caption(family, ("sans-serif", 16))
@@ -155,15 +167,10 @@ fn draw(
             // Each policy's whiskers a little to the side, so that equal rates stay readable.
             let dodge = (i as f64 - (policies.len() as f64 - 1.0) / 2.0) * 0.012;
             let pts: Vec<(f64, Rate)> = pts.iter().map(|(l, r)| (l + dodge, *r)).collect();
-            chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|(l, r)| (*l, r.rate)),
-                    color.stroke_width(2),
-                ))?
-                .label(profile.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                });
+            chart.draw_series(LineSeries::new(
+                pts.iter().map(|(l, r)| (*l, r.rate)),
+                color.stroke_width(2),
+            ))?;
             chart.draw_series(
                 pts.iter().map(|(l, r)| PathElement::new(vec![(*l, r.lo), (*l, r.hi)], color)),
             )?;
@@ -171,13 +178,6 @@ fn draw(
                 pts.iter().map(|(l, r)| Circle::new((*l, r.rate), 4, color.filled())),
             )?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .draw()?;
     }
     root.present()?;
     Ok(())
@@ -234,7 +234,7 @@ mod tests {
         let mut reader = decoder.read_info().expect("a PNG");
         let mut img = vec![0; reader.output_buffer_size().expect("size")];
         let info = reader.next_frame(&mut img).expect("pixels");
-        assert_eq!((info.width, info.height), (PANEL.0, PANEL.1 + 40));
+        assert_eq!((info.width, info.height), (PANEL.0, PANEL.1 + 40 + LEGEND));
         let (always, n1) = rows_of(&img, info.width as usize, COLORS[0]);
         let (never, n2) = rows_of(&img, info.width as usize, COLORS[1]);
         assert!(n1 > 100 && n2 > 100, "{n1} {n2} pixels of the two lines");

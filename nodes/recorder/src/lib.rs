@@ -103,6 +103,24 @@ pub struct TopicSpec {
     pub qos: TopicQos,
 }
 
+rpl_runtime::node_file! {
+    /// A recorder config file: `runtime:` (node runtime) and `recorder:` (what and how).
+    #[derive(Debug, Clone)]
+    pub struct RecorderFile {
+        /// What to record, how.
+        pub recorder: RecorderConfig,
+    }
+}
+
+impl RecorderConfig {
+    /// Whether a sample of `topic` is recorded: every topic with `discover`, else the listed
+    /// ones (either spelling: `rt/lowstate` or `/rt/lowstate`).
+    pub fn records(&self, topic: &str) -> bool {
+        let ros = rpl_runtime::dds::ros_topic(topic);
+        self.discover || self.topics.iter().any(|t| rpl_runtime::dds::ros_topic(&t.topic) == ros)
+    }
+}
+
 /// The `recorder:` section.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

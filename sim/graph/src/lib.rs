@@ -6,8 +6,8 @@
 //! no threads, no DDS, no wall-clock waits, so a run is a pure function of the profile, the
 //! scenario and the seed, and runs as fast as the machine.
 //!
-//! [`InProcess::record`] writes every sample the bus carries to an MCAP file (ros2 profile, the
-//! CDR bytes, as `rpl-record` writes); [`replay`] feeds a recording's inputs of one node back
+//! [`InProcess::record`] writes the samples the bus carries to an MCAP file (ros2 profile, the
+//! CDR bytes, as `rpl-record` writes; the topics and settings of the profile's recorder node); [`replay`] feeds a recording's inputs of one node back
 //! through the bus to that node alone and collects what it publishes.
 //!
 //! The launcher's judge (`rpl_launch::watch::SupervisorLoop`) ends the run as it ends a
@@ -15,8 +15,8 @@
 //! fails it, wound down to the bridge's damping.
 //!
 //! What it does not do (yet): the operator's devices (a Vision Pro, a gamepad, keys) are not
-//! attached to an in-process teleop node; the profile's recorder node is left out (the tap
-//! records instead); other binaries (the depth driver) are refused, naming the node.
+//! attached to an in-process teleop node; the profile's recorder node is not run (the tap
+//! records what its config selects, without its file splitting); other binaries (the depth driver) are refused, naming the node.
 
 use std::{
     collections::{BTreeMap, HashSet},
@@ -40,7 +40,7 @@ use rpl_launch::{
 use rpl_msgs::rpl_msgs::NodeHealth;
 use rpl_policy::{PolicyFile, node_loop::PolicyLoop};
 use rpl_recorder::{
-    CompressionKind, McapSink,
+    CompressionKind, McapSink, RecorderConfig, RecorderFile,
     play::{Selection, plan},
 };
 use rpl_runtime::{
@@ -241,6 +241,8 @@ pub struct InProcess {
     nodes: Vec<Node>,
     trajectory: Vec<String>,
     recording: Option<(PathBuf, Arc<Mutex<Recorder>>)>,
+    /// The profile's recorder node's config (what [`InProcess::record`] records).
+    recorder: Option<RecorderConfig>,
 }
 
 /// The tap's MCAP writer.
@@ -396,9 +398,17 @@ impl InProcess {
                 .find(|c| c.name == name)
                 .ok_or_else(|| InProcessError::NoSuchNode(name.to_string()))?;
             nodes.push(Self::node(&bus, cmd)?);
-            let recording = None;
-            return Ok(InProcess { profile, bus, nodes, trajectory: Vec::new(), recording });
+            let (recording, recorder) = (None, None);
+            return Ok(InProcess {
+                profile,
+                bus,
+                nodes,
+                trajectory: Vec::new(),
+                recording,
+                recorder,
+            });
         }
+        let recorder = Self::recorder_config(&profile, &base, opts)?;
         let mut mio = bus
             .io("/rpl/launch", false, Duration::from_secs(1))
             .map_err(|e| InProcessError::Build { node: "monitor".into(), source: e.into() })?;
@@ -439,29 +449,64 @@ impl InProcess {
             NodeKind::Monitor(m) => vec![m.csv_header()],
             _ => Vec::new(),
         };
-        Ok(InProcess { profile, bus, nodes, trajectory, recording: None })
+        Ok(InProcess { profile, bus, nodes, trajectory, recording: None, recorder })
     }
 
-    /// Records every sample the bus carries from now on to the MCAP file `path` (zstd chunks,
-    /// ros2 profile: what `rpl-record` writes), closed at the end of [`InProcess::run`].
+    /// The config of the profile's recorder node (its file with its `set` and the run's
+    /// overrides for it), if it has one.
+    fn recorder_config(
+        profile: &Profile,
+        base: &Path,
+        opts: &GraphOptions,
+    ) -> Result<Option<RecorderConfig>, InProcessError> {
+        let Some(n) = profile.nodes.iter().find(|n| n.role == Role::Recorder) else {
+            return Ok(None);
+        };
+        let mut sets = n.set.clone();
+        sets.extend(opts.sets.iter().filter(|(node, _)| *node == n.name).map(|(_, v)| v.clone()));
+        let file: RecorderFile = rpl_runtime::config::load(&base.join(&n.config), &sets)
+            .map_err(|source| InProcessError::Config { node: n.name.clone(), source })?;
+        Ok(Some(file.recorder))
+    }
+
+    /// Records the samples the bus carries from now on to the MCAP file `path` (ros2 profile:
+    /// what `rpl-record` writes), closed at the end of [`InProcess::run`]: the topics, the
+    /// compression, chunk size and metadata of the profile's recorder node (every topic with
+    /// its `discover`); every sample, zstd, without one.
     pub fn record(&mut self, path: &Path) -> Result<(), InProcessError> {
         let err = |message: String| InProcessError::Recording { path: path.into(), message };
         let file = File::create(path).map_err(|e| err(e.to_string()))?;
-        let meta = BTreeMap::from([
-            ("profile".to_string(), self.profile.name.clone()),
-            ("graph".to_string(), "in-process".to_string()),
-        ]);
+        let (compression, chunk, mut meta) = match &self.recorder {
+            Some(c) => (c.compression, c.chunk_size, c.metadata.clone()),
+            None => (CompressionKind::Zstd, 4 << 20, BTreeMap::new()),
+        };
+        meta.insert("profile".to_string(), self.profile.name.clone());
+        meta.insert("graph".to_string(), "in-process".to_string());
         let sink = McapSink::new(
             BufWriter::new(file),
             &path.display().to_string(),
-            CompressionKind::Zstd,
-            4 << 20,
+            compression,
+            chunk,
             &meta,
         )
         .map_err(|e| err(e.to_string()))?;
         let rec = Arc::new(Mutex::new(Recorder { sink: Some(sink), error: None, last_log: 0 }));
         let tap = rec.clone();
+        let select = self.recorder.clone();
+        // Per topic, whether it is recorded (decided once).
+        let mut chosen: std::collections::HashMap<String, bool> = Default::default();
         self.bus.set_tap(Box::new(move |s| {
+            let keep = match chosen.get(s.topic) {
+                Some(&k) => k,
+                None => {
+                    let k = select.as_ref().is_none_or(|c| c.records(s.topic));
+                    chosen.insert(s.topic.to_string(), k);
+                    k
+                }
+            };
+            if !keep {
+                return;
+            }
             if let Ok(mut r) = tap.lock() {
                 r.write(s);
             }

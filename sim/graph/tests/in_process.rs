@@ -87,6 +87,22 @@ fn a_recorded_run_replayed_to_the_policy_alone_gives_its_outputs_bit_for_bit() {
     let mut g = InProcess::build(&profile, &o).expect("graph");
     g.record(&mcap).expect("record");
     g.run(None).expect("run");
+    // What the profile's recorder node (config/recorder/sim.yaml) lists, and only that: the
+    // bus carried more (the graph's own heartbeat topics, the sim's depth-free extras).
+    let file: rpl_recorder::RecorderFile =
+        rpl_runtime::config::load(&config("recorder/sim.yaml"), &[]).expect("recorder config");
+    let ros = |t: &str| rpl_runtime::dds::ros_topic(t);
+    let listed: std::collections::BTreeSet<String> =
+        file.recorder.topics.iter().map(|t| ros(&t.topic)).collect();
+    let bytes = std::fs::read(&mcap).expect("mcap");
+    let items = rpl_recorder::play::plan(&bytes, &Default::default()).expect("a whole file");
+    let recorded: std::collections::BTreeSet<String> =
+        items.iter().map(|i| ros(&i.topic)).collect();
+    assert!(recorded.is_subset(&listed), "{recorded:?} vs {listed:?}");
+    assert!(recorded.contains(&ros("rt/lowcmd")), "{recorded:?}");
+    let on_bus: std::collections::BTreeSet<String> =
+        g.bus().topics().iter().map(|t| ros(&t.0)).collect();
+    assert!(on_bus.difference(&listed).next().is_some(), "nothing to leave out: {on_bus:?}");
     let r = rpl_graph::replay(&profile, &o, "policy", &mcap).expect("replay");
     // Every state, command and clock of the run went in; 150 steps of targets on two topics.
     assert!(r.inputs > 1000, "{} inputs", r.inputs);

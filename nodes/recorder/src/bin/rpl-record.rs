@@ -10,7 +10,7 @@ use std::{
 use anyhow::{Context, bail};
 use clap::Parser;
 use rpl_msgs::{MessageVisitor, RosMessage};
-use rpl_recorder::{McapSink, Record, RecorderConfig, TopicQos, Writer};
+use rpl_recorder::{McapSink, Record, RecorderFile, TopicQos, Writer};
 use rpl_runtime::{CommonArgs, Qos, RplNode, Subscription, Waiter, Wake};
 
 #[derive(Parser)]
@@ -24,12 +24,6 @@ struct Args {
     meta: Vec<String>,
     #[command(flatten)]
     common: CommonArgs,
-}
-
-rpl_runtime::node_file! {
-    struct RecorderFile {
-        recorder: RecorderConfig,
-    }
 }
 
 /// One subscribed topic, type erased.
