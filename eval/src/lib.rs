@@ -5,7 +5,7 @@
 //! less than 0.45 m over the surface under it). A [`Sweep`] (YAML) is the cross product of
 //! profiles, families, levels, seeds and directions. Each episode runs the real graph in one
 //! process (`rpl-graph`'s `InProcess`, no DDS) and gives one [`Row`]: the exact inputs (the
-//! episode, its scenario file, the git revision), the verdict and its reason, the fall, the
+//! episode, its scenario file, the git revision, each model file's SHA-256), the verdict and its reason, the fall, the
 //! distance. Rows stream to a JSON-lines file as episodes finish; a rerun skips the episodes
 //! already there ([`Results`]). [`report`] makes the success table per family × level with
 //! 95 % Wilson intervals.
@@ -506,6 +506,25 @@ impl BridgeFaults {
     }
 }
 
+/// A model file an episode ran.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelFile {
+    /// Where it was.
+    pub path: PathBuf,
+    /// SHA-256 of its bytes (hex).
+    pub sha256: String,
+}
+
+/// The SHA-256 of the file at `path` (hex).
+pub fn sha256_file(path: &Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    let bytes = std::fs::read(path)?;
+    Ok(sha2::Sha256::digest(&bytes).iter().fold(String::with_capacity(64), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    }))
+}
+
 /// One episode's result. Equal inputs give equal rows (no wall time in it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
@@ -518,6 +537,9 @@ pub struct Row {
     pub scenario: PathBuf,
     /// Git revision of the stack.
     pub revision: String,
+    /// Each policy node's model file and its SHA-256 (the weights are not in the revision).
+    #[serde(default)]
+    pub models: BTreeMap<String, ModelFile>,
     /// Goal reached in time, no fall, the run not failed.
     pub success: bool,
     /// How it ended.
@@ -632,6 +654,12 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
     };
     let graph_err = |source| EvalError::Graph { id: id.clone(), source };
     let mut g = InProcess::build(&profile, &opts).map_err(graph_err)?;
+    let mut models = BTreeMap::new();
+    for (node, path) in g.models() {
+        let sha256 = sha256_file(path)
+            .map_err(|e| EvalError::Results { path: path.to_path_buf(), message: e.to_string() })?;
+        models.insert(node.to_string(), ModelFile { path: path.to_path_buf(), sha256 });
+    }
     let run = g.run(None).map_err(graph_err)?;
     let (verdict, reason, passed, x) = match &run.course {
         Some(c) => match &c.verdict {
@@ -677,6 +705,7 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         episode: ep.clone(),
         scenario: rel,
         revision: revision.to_string(),
+        models,
         success,
         outcome,
         verdict: verdict.into(),
@@ -1390,6 +1419,16 @@ mod tests {
     }
 
     #[test]
+    fn a_files_sha256_is_the_standard_one() {
+        let p = std::env::temp_dir().join(format!("rpl-eval-sha-{}", std::process::id()));
+        std::fs::write(&p, b"abc").expect("write");
+        // FIPS 180-2, appendix B.1.
+        let want = "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad";
+        assert_eq!(sha256_file(&p).expect("hash"), want);
+        let _ = std::fs::remove_file(&p);
+    }
+
+    #[test]
     fn a_range_of_levels_is_inclusive_and_reads_as_written() {
         let l = Levels::Range { from: 0.0, to: 1.0, steps: 11 };
         assert_eq!(l.values()[3], 0.3);
@@ -1420,6 +1459,7 @@ mod tests {
             episode,
             scenario: PathBuf::from("s.yaml"),
             revision: "r".into(),
+            models: BTreeMap::new(),
             success: ok,
             outcome,
             verdict: if ok { "PASS" } else { "FAIL" }.into(),

@@ -58,6 +58,11 @@ fn the_same_episodes_give_the_same_rows_and_the_verdicts_follow_the_terrain() {
     // The report counts them per level.
     let md = report("test", &a);
     assert!(md.contains("| slope_up | 100 % [21, 100] (1/1) | 0 % [0, 79] (0/1) |"), "{md}");
+    // Each row names the model it ran and the model's hash (the weights are not in git).
+    let m = &flat.models["policy"];
+    assert!(m.path.ends_with("policies/falcon_g1_29dof/policy.onnx"), "{m:?}");
+    assert_eq!(m.sha256, rpl_eval::sha256_file(&m.path).expect("hash"));
+    assert_eq!(m.sha256.len(), 64);
     // Each row names the scenario file it ran, which the episode's id names.
     assert_eq!(flat.scenario, Path::new("scenarios").join(format!("{}.yaml", flat.id)));
     assert!(dir.join(&flat.scenario).is_file());
@@ -83,6 +88,7 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         episode: ep(seed),
         scenario: dir.join("x.yaml"),
         revision: "test".into(),
+        models: Default::default(),
         success: true,
         outcome: Outcome::Success,
         verdict: "PASS".into(),

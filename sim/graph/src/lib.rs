@@ -232,6 +232,8 @@ struct Node {
     io: Option<BusIo>,
     kind: NodeKind,
     ends_run: bool,
+    /// A policy node's model file.
+    model: Option<PathBuf>,
 }
 
 /// A profile's graph on one bus, ready to run.
@@ -420,6 +422,7 @@ impl InProcess {
             io: Some(mio),
             kind: NodeKind::Monitor(monitor),
             ends_run: false,
+            model: None,
         });
         for cmd in &commands {
             nodes.push(Self::node(&bus, cmd)?);
@@ -435,7 +438,13 @@ impl InProcess {
             last: BTreeMap::new(),
         };
         let kind = NodeKind::Health(health);
-        nodes.push(Node { name: "health".into(), io: Some(hio), kind, ends_run: false });
+        nodes.push(Node {
+            name: "health".into(),
+            io: Some(hio),
+            kind,
+            ends_run: false,
+            model: None,
+        });
         // The launcher's judge: a course's verdict completes the run, the bridge going to
         // damping by itself fails it (after the wind-down to damping).
         let mut sio = bus
@@ -444,7 +453,13 @@ impl InProcess {
         let sup = SupervisorLoop::new(&mut sio)
             .map_err(|e| InProcessError::Build { node: "supervisor".into(), source: e.into() })?;
         let kind = NodeKind::Supervisor(sup);
-        nodes.push(Node { name: "supervisor".into(), io: Some(sio), kind, ends_run: true });
+        nodes.push(Node {
+            name: "supervisor".into(),
+            io: Some(sio),
+            kind,
+            ends_run: true,
+            model: None,
+        });
         let trajectory = match &nodes[0].kind {
             NodeKind::Monitor(m) => vec![m.csv_header()],
             _ => Vec::new(),
@@ -522,6 +537,7 @@ impl InProcess {
         let build_err = |source: LoopError| InProcessError::Build { node: name.clone(), source };
         let path = args.common.config.clone().unwrap_or_default();
         let dir = path.parent().map(Path::to_path_buf);
+        let mut model = None;
         let kind = match cmd.bin.as_str() {
             "rpl-sim" => {
                 let cfg: SimNodeConfig = args.common.load_config(None).map_err(config_err)?;
@@ -531,7 +547,8 @@ impl InProcess {
                     .io(&cmd.health, use_sim_time(&args, &cfg.runtime), heartbeat(&cfg.runtime))
                     .map_err(|e| build_err(e.into()))?;
                 let l = SimLoop::new(sim, cfg.depth.as_ref(), &mut io).map_err(build_err)?;
-                return Ok(Node { name, io: Some(io), kind: NodeKind::Sim(l), ends_run: true });
+                let kind = NodeKind::Sim(l);
+                return Ok(Node { name, io: Some(io), kind, ends_run: true, model: None });
             }
             "rpl-bridge" => {
                 let file: BridgeFile = args.common.load_config(None).map_err(config_err)?;
@@ -552,6 +569,7 @@ impl InProcess {
                 })?;
                 let policy = rpl_policy::build(&file.policy, dir.as_deref())
                     .map_err(|e| build_err(e.into()))?;
+                model = Some(paths::expand(&file.policy.model, dir.as_deref()));
                 let mut io = bus
                     .io(&cmd.health, use_sim_time(&args, &file.runtime), heartbeat(&file.runtime))
                     .map_err(|e| build_err(e.into()))?;
@@ -590,7 +608,12 @@ impl InProcess {
                 return Err(InProcessError::NotInProcess { node: name, bin: other.to_string() });
             }
         };
-        Ok(Node { name, io: Some(kind.0), kind: kind.1, ends_run: false })
+        Ok(Node { name, io: Some(kind.0), kind: kind.1, ends_run: false, model })
+    }
+
+    /// Each policy node's model file, by node name.
+    pub fn models(&self) -> Vec<(&str, &Path)> {
+        self.nodes.iter().filter_map(|n| Some((n.name.as_str(), n.model.as_deref()?))).collect()
     }
 
     /// The profile.
