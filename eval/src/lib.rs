@@ -92,6 +92,10 @@ pub struct Episode {
     /// Payload (kg), as a downward force shared by the hand bodies. Left out of the id when 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub payload: f64,
+    /// A policy config (a file, or a name in config/policies) replacing the profile's node
+    /// `policy`. Left out of the id when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<String>,
 }
 
 fn is_false(b: &bool) -> bool {
@@ -106,6 +110,19 @@ fn is_zero(x: &f64) -> bool {
 const G: f64 = 9.806_65;
 
 impl Episode {
+    /// What the report calls its policy: the profile, with the swapped-in policy config's
+    /// name (`falcon_sim+my_policy`).
+    pub fn label(&self) -> String {
+        match &self.policy {
+            Some(p) => {
+                let stem =
+                    Path::new(p).file_stem().map_or(p.clone(), |s| s.to_string_lossy().into());
+                format!("{}+{stem}", self.profile)
+            }
+            None => self.profile.clone(),
+        }
+    }
+
     /// A stable id: a hash of the episode's fields (the same episode always has the same id).
     pub fn id(&self) -> String {
         let json = serde_json::to_string(self).unwrap_or_default();
@@ -305,6 +322,10 @@ pub struct Sweep {
     /// Payloads (kg; default `[0]`).
     #[serde(default = "d_payloads")]
     pub payloads: Vec<f64>,
+    /// Policy configs to run in each profile's node `policy` instead of its own (files or
+    /// names in config/policies; default none: the profiles' own).
+    #[serde(default)]
+    pub policies: Vec<String>,
 }
 
 fn d_payloads() -> Vec<f64> {
@@ -382,12 +403,20 @@ impl Sweep {
         Ok(rpl_runtime::config::load::<SweepFile>(path, overrides)?.sweep)
     }
 
-    /// Every episode, in a fixed order (profile, family, level, direction, payload, seed). An
+    /// Every episode, in a fixed order (profile, policy, family, level, direction, payload,
+    /// seed). An
     /// [`RPL_COURSE`] episode has level 0, the course leg's length as its goal and the released
     /// check's 25 s.
     pub fn episodes(&self) -> Vec<Episode> {
         let mut out = Vec::new();
-        for profile in &self.profiles {
+        let policies: Vec<Option<String>> = if self.policies.is_empty() {
+            vec![None]
+        } else {
+            self.policies.iter().cloned().map(Some).collect()
+        };
+        for (profile, policy) in
+            self.profiles.iter().flat_map(|p| policies.iter().map(move |q| (p, q)))
+        {
             for family in &self.families {
                 // The course has no levels, and its own legs and time.
                 let course = family == RPL_COURSE;
@@ -407,6 +436,7 @@ impl Sweep {
                                     time_limit: self.time_limit,
                                     randomization: self.randomization,
                                     payload,
+                                    policy: policy.clone(),
                                 };
                                 if let Some(l) = e.course_leg() {
                                     e.goal = (l.success_x - l.start_x).abs();
@@ -642,6 +672,14 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
         .iter()
         .find(|n| n.role == rpl_launch::profile::Role::Bridge)
         .map(|n| n.health.clone());
+    let configs = match &ep.policy {
+        Some(p) => vec![(
+            "policy".to_string(),
+            rpl_launch::profile::resolve(p, "policies")
+                .map_err(|e| EvalError::Profile(ep.profile.clone(), format!("policy {p}: {e}")))?,
+        )],
+        None => Vec::new(),
+    };
     let opts = GraphOptions {
         scenario: Some(scenario.clone()),
         sets: ep
@@ -650,6 +688,7 @@ pub fn run_episode(ep: &Episode, out: &Path, revision: &str) -> Result<Row, Eval
             .into_iter()
             .map(|v| ("sim".to_string(), v))
             .collect(),
+        configs,
         ..GraphOptions::default()
     };
     let graph_err = |source| EvalError::Graph { id: id.clone(), source };
@@ -1087,7 +1126,7 @@ struct Group {
 impl Group {
     fn of(e: &Episode) -> Group {
         Group {
-            profile: e.profile.clone(),
+            profile: e.label(),
             direction: e.direction,
             payload: (e.payload * 1e3).round() as u64,
             randomization: e.randomization,
@@ -1448,6 +1487,7 @@ mod tests {
             time_limit: 12.0,
             randomization: true,
             payload: 0.0,
+            policy: None,
         };
         let (outcome, fall) = if ok {
             (Outcome::Success, None)

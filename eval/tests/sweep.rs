@@ -82,6 +82,7 @@ fn a_results_file_cut_mid_line_keeps_its_whole_rows_and_a_rerun_redoes_the_rest(
         time_limit: 4.0,
         randomization: false,
         payload: 0.0,
+        policy: None,
     };
     let row = |seed| rpl_eval::Row {
         id: ep(seed).id(),
@@ -229,6 +230,7 @@ fn each_way_an_episode_ends_is_reported_as_such() {
         time_limit,
         randomization: false,
         payload: 0.0,
+        policy: None,
     };
     let run = |e: Episode| run_episode(&e, &dir, "test").expect("episode");
     // FALCON (blind) on stairs of 0.16 m risers: it walks into the first riser and falls; the
@@ -280,6 +282,7 @@ fn randomized_episodes_differ_by_seed_and_replay_by_seed() {
         time_limit: 4.0,
         randomization,
         payload,
+        policy: None,
     };
     // Off, the new fields are not in the episode's JSON: the ids of earlier sweeps hold.
     let plain = serde_json::to_string(&ep(0, false, 0.0)).expect("json");
@@ -368,6 +371,7 @@ fn holosomas_blind_policies_walk_flat_ground_both_ways() {
                 time_limit: 8.0,
                 randomization: false,
                 payload: 0.0,
+                policy: None,
             };
             let row = run_episode(&ep, &dir, "test").expect("episode");
             assert_eq!(row.outcome, Outcome::Success, "{profile} {direction:?}: {row:?}");
@@ -375,4 +379,34 @@ fn holosomas_blind_policies_walk_flat_ground_both_ways() {
             assert!((t.speed_mean - 0.5).abs() < 0.2, "{profile} {direction:?}: {t:?}");
         }
     }
+}
+
+#[test]
+fn a_policy_config_swapped_into_a_profile_is_what_runs_and_its_own_line_in_the_report() {
+    let models = rpl_runtime::paths::holosoma_dir();
+    if !models.join("ppo_g1_29dof.onnx").is_file() {
+        eprintln!("skipped: no holosoma models in {} (rpl_setup_holosoma)", models.display());
+        return;
+    }
+    let dir = tmp("swap");
+    let body = format!(
+        "  name: swap\n  profiles: [{}]\n  families: [flat]\n  levels: [0.0]\n  seeds: 1\n  \
+         goal: 1.0\n  time_limit: 5.0\n  policies: [holosoma_ppo_g1_29dof]\n",
+        profile()
+    );
+    let sweep = Sweep::load(&sweep_file(&dir, &body), &[]).expect("sweep");
+    let eps = sweep.episodes();
+    assert_eq!(eps.len(), 1);
+    let row = run_episode(&eps[0], &dir, "test").expect("episode");
+    // FALCON's graph ran holosoma's PPO model, and says so.
+    let m = &row.models["policy"];
+    assert!(m.path.ends_with("ppo_g1_29dof.onnx"), "{m:?}");
+    assert_eq!(row.outcome, Outcome::Success, "{row:?}");
+    let md = report("swap", std::slice::from_ref(&row));
+    assert!(md.contains("+holosoma_ppo_g1_29dof, forward"), "{md}");
+    // A policy that is neither a file nor a name is refused, naming it.
+    let mut bad = eps[0].clone();
+    bad.policy = Some("no_such_policy".into());
+    let e = run_episode(&bad, &dir, "test").expect_err("no such policy").to_string();
+    assert!(e.contains("no_such_policy"), "{e}");
 }

@@ -43,6 +43,10 @@ struct Args {
     /// Override a sweep key, e.g. `--set sweep.seeds=2` (repeatable).
     #[arg(long = "set")]
     sets: Vec<String>,
+    /// Evaluate this policy config (a file, or a name in config/policies) in each profile's
+    /// node `policy` instead of its own (repeatable; sets `sweep.policies`).
+    #[arg(long = "policy")]
+    policies: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -291,7 +295,10 @@ fn main() -> anyhow::Result<()> {
         bail!("--sweep and --out are required");
     };
     let path = rpl_launch::profile::resolve(sweep, "eval")?;
-    let sweep = Sweep::load(&path, &args.sets)?;
+    let mut sweep = Sweep::load(&path, &args.sets)?;
+    if !args.policies.is_empty() {
+        sweep.policies = args.policies.clone();
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut results = Results::open(&out.join("results.jsonl"))?;
     let all = sweep.episodes();
@@ -342,7 +349,7 @@ fn main() -> anyhow::Result<()> {
                 let eta = started.elapsed().as_secs_f64() / done as f64 * (total - done) as f64;
                 let what = format!(
                     "{} {} level {} seed {} {}: {:?}",
-                    e.profile,
+                    e.label(),
                     e.family,
                     e.level,
                     e.seed,

@@ -134,11 +134,20 @@ pub struct GraphOptions {
     pub pace: Pace,
     /// Extra `--set` overrides per node name.
     pub sets: Vec<(String, String)>,
+    /// Config files replacing the profile's, per node name (e.g. another policy for the node
+    /// `policy`).
+    pub configs: Vec<(String, PathBuf)>,
 }
 
 impl Default for GraphOptions {
     fn default() -> Self {
-        GraphOptions { scenario: None, duration: None, pace: Pace::Lockstep, sets: Vec::new() }
+        GraphOptions {
+            scenario: None,
+            duration: None,
+            pace: Pace::Lockstep,
+            sets: Vec::new(),
+            configs: Vec::new(),
+        }
     }
 }
 
@@ -366,7 +375,22 @@ impl InProcess {
         opts: &GraphOptions,
         only: Option<&str>,
     ) -> Result<InProcess, InProcessError> {
-        let profile = Profile::load(profile_path)?;
+        let mut profile = Profile::load(profile_path)?;
+        for (node, config) in &opts.configs {
+            let n = profile
+                .nodes
+                .iter_mut()
+                .find(|n| n.name == *node)
+                .ok_or_else(|| InProcessError::NoSuchNode(node.clone()))?;
+            // Absolute: the profile's configs are relative to it, this one to the caller.
+            n.config = std::path::absolute(config)
+                .map_err(|e| InProcessError::Config {
+                    node: node.clone(),
+                    source: ConfigError::Read { file: config.clone(), source: e },
+                })?
+                .display()
+                .to_string();
+        }
         let base = profile_path.parent().unwrap_or(Path::new(".")).to_path_buf();
         let scenario =
             opts.scenario.clone().or_else(|| profile.scenario.as_ref().map(|s| base.join(s)));

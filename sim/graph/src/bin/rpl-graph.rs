@@ -69,6 +69,7 @@ fn run() -> anyhow::Result<ExitCode> {
         duration: args.duration,
         pace: if args.realtime { Pace::Realtime } else { Pace::Lockstep },
         sets,
+        configs: Vec::new(),
     };
     let mut graph = InProcess::build(&profile, &opts)?;
     if let Some(path) = &args.record {
