@@ -28,6 +28,45 @@ export RPL_HOLOSOMA="${RPL_HOLOSOMA:-$RPL_CACHE/holosoma-inference-$HOLOSOMA_VER
 
 rpl_log() { printf '\033[1m[rpl]\033[0m %s\n' "$*" >&2; }
 
+# Drops superseded build artifacts (every hash of a crate but the newest, in the target dir's
+# */deps) when the disk holding CARGO_TARGET_DIR has under RPL_MIN_FREE_GB (default 30) GB free:
+# each fresh clone builds its own test binaries (about 20 GB of them with debuginfo), and the
+# shared target dir would otherwise fill the disk. Cargo rebuilds whatever it still needs.
+rpl_prune_target() {
+  local min="${RPL_MIN_FREE_GB:-30}" free
+  # No target dir yet (a fresh machine): nothing to prune, and df's failure must not stop a
+  # `set -e` caller.
+  free="$({ df -Pk "$CARGO_TARGET_DIR" 2>/dev/null || true; } | awk 'NR == 2 { print int($4 / 1048576) }')"
+  if [ -z "$free" ] || [ "$free" -ge "$min" ]; then
+    return 0
+  fi
+  rpl_log "only $free GB free: pruning superseded build artifacts in $CARGO_TARGET_DIR"
+  python3 - "$CARGO_TARGET_DIR" <<'PY' || rpl_log "pruning failed (the build goes on)"
+import collections, os, sys
+freed = 0
+for profile in ("debug", "release"):
+    deps = os.path.join(sys.argv[1], profile, "deps")
+    if not os.path.isdir(deps):
+        continue
+    groups = collections.defaultdict(lambda: collections.defaultdict(list))
+    for f in os.listdir(deps):
+        stem = f.split(".")[0]
+        if "-" in stem:
+            name, h = stem.rsplit("-", 1)
+            groups[name][h].append(os.path.join(deps, f))
+    for hashes in groups.values():
+        if len(hashes) < 2:
+            continue
+        newest = max(hashes, key=lambda h: max(os.stat(p).st_mtime for p in hashes[h]))
+        for h, paths in hashes.items():
+            if h != newest:
+                for p in paths:
+                    freed += os.stat(p).st_size
+                    os.remove(p)
+print(f"[rpl] freed {freed / 1e9:.1f} GB", file=sys.stderr)
+PY
+}
+
 # The third-party assets (models, policies, references) the sim, the policies and the tests need.
 rpl_check_assets() {
   if [ ! -f "$RPL_ASSETS/README.md" ]; then
