@@ -637,8 +637,6 @@ fn apply_sample(m: &mut MjModel, s: &EpisodeSample, base: usize) {
     }
 }
 
-/// Adds each convex part of `t` as a mesh geom of the world body, in [`TERRAIN_GROUP`], with
-/// the `contact` parameters if given.
 /// The foot-edge watch of `terrain`'s parts (the geoms `rpl_terrain_{i}`) and the feet.
 fn edge_watch(
     model: &MjModel,
@@ -687,6 +685,8 @@ fn edge_watch(
     })
 }
 
+/// Adds each convex part of `t` as a mesh geom of the world body, in [`TERRAIN_GROUP`], with
+/// the `contact` parameters if given.
 fn add_terrain(
     spec: &mut MjSpec,
     t: &Terrain,
